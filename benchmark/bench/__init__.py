@@ -1,0 +1,6 @@
+"""Benchmarks (`vinebench bench NAME`): each module here has `register(subparsers)`."""
+
+MODULES = (
+    "vinebench.bench.retrieval",
+    "vinebench.bench.embed",
+)

@@ -1,0 +1,7 @@
+"""The `vinebench` subcommands: each module here has `register(subparsers)`."""
+
+MODULES = (
+    "vinebench.commands.run",
+    "vinebench.commands.listing",
+    "vinebench.commands.bench",
+)

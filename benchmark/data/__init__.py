@@ -1,0 +1,1 @@
+"""Datasets: the dataset store, and the scan sets written into it."""

@@ -1,0 +1,1 @@
+"""Evaluation: ground truth by distance, exact ranking, and recall metrics."""

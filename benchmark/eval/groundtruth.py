@@ -1,0 +1,19 @@
+"""Ground truth: the database scans within the positive radius of each query."""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.neighbors import KDTree
+
+
+def true_matches(db_xy: np.ndarray, query_xy: np.ndarray, radius: float) -> list[np.ndarray]:
+    """For each query, the sorted indices of database positions within `radius` (inclusive)."""
+    db_xy = np.asarray(db_xy, dtype=np.float64).reshape(-1, 2)
+    query_xy = np.asarray(query_xy, dtype=np.float64).reshape(-1, 2)
+    if len(db_xy) == 0:
+        return [np.zeros(0, dtype=np.int64) for _ in range(len(query_xy))]
+    # UTM coordinates are large; centre them so the distances keep their precision.
+    origin = db_xy.mean(axis=0)
+    tree = KDTree(db_xy - origin)
+    found = tree.query_radius(query_xy - origin, r=radius)
+    return [np.sort(f).astype(np.int64) for f in found]

@@ -1,0 +1,142 @@
+"""Name -> lazy "module:attr" registries for methods and protocols, open to plugins.
+
+Built-in entries are listed in `vinebench.methods.catalogue` and `vinebench.protocols.catalogue`.
+Third-party packages add entries through the entry-point groups `vinebench.methods` and
+`vinebench.protocols`; the entry point's name is the registered name and its value the target.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+from collections.abc import Iterable
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any
+
+from vinebench.errors import UnknownNameError, VinebenchError
+
+
+def closest(name: str, known: Iterable[str], n: int = 3) -> str:
+    """The known names closest to `name`, as text for an error message ('' when none is close)."""
+    known = list(known)
+    matches = difflib.get_close_matches(name, known, n=n, cutoff=0.5)
+    if not matches:
+        matches = [k for k in known if name.lower() in k.lower() or k.lower() in name.lower()][:n]
+    return ", ".join(repr(m) for m in matches)
+
+
+@dataclass(frozen=True)
+class Registration:
+    name: str
+    target: str
+    origin: str
+
+
+class Registry:
+    """Names of one kind of thing ("method" or "protocol"), each bound to a "module:attr" target."""
+
+    def __init__(self, kind: str, group: str, builtins: str):
+        self.kind = kind
+        self.group = group
+        self._builtins = builtins
+        self._entries: dict[str, Registration] | None = None
+        self._loaded: dict[str, Any] = {}
+
+    def register(self, name: str, target: str, origin: str = "runtime") -> None:
+        """Bind `name` to `target`; a name that is taken is refused."""
+        entries = self._all()
+        if ":" not in target:
+            raise VinebenchError(f"{self.kind} {name!r}: target {target!r} must be 'module:attr'")
+        if name in entries:
+            raise VinebenchError(
+                f"{self.kind} name {name!r} is already registered (by {entries[name].origin}, "
+                f"target {entries[name].target}); choose another name for {target}")
+        entries[name] = Registration(name, target, origin)
+
+    def unregister(self, name: str) -> None:
+        self._all().pop(self.resolve(name), None)
+        self._loaded.pop(name, None)
+
+    def names(self) -> list[str]:
+        return sorted(self._all())
+
+    def registration(self, name: str) -> Registration:
+        return self._all()[self.resolve(name)]
+
+    def resolve(self, name: str) -> str:
+        entries = self._all()
+        if name in entries:
+            return name
+        hint = closest(name, entries)
+        raise UnknownNameError(
+            f"unknown {self.kind} {name!r}" + (f"; did you mean {hint}?" if hint else "")
+            + f" (`vinebench list {self.kind}s` shows them all)")
+
+    def load(self, name: str) -> Any:
+        """The object the name points at, imported on first use."""
+        name = self.resolve(name)
+        if name not in self._loaded:
+            reg = self._all()[name]
+            module_name, _, attr = reg.target.partition(":")
+            try:
+                obj: Any = importlib.import_module(module_name)
+                for part in attr.split("."):
+                    obj = getattr(obj, part)
+            except (ImportError, AttributeError) as exc:
+                raise VinebenchError(
+                    f"{self.kind} {name!r} ({reg.origin}) cannot be loaded from {reg.target}: {exc}; "
+                    "check that its package is installed") from None
+            self._loaded[name] = obj
+        return self._loaded[name]
+
+    def _all(self) -> dict[str, Registration]:
+        if self._entries is None:
+            self._entries = {}
+            builtins = importlib.import_module(self._builtins)
+            for name, target in builtins.ENTRIES.items():
+                self._entries[name] = Registration(name, target, "vinebench")
+            for ep in entry_points(group=self.group):
+                dist = ep.dist.name if ep.dist is not None else "unknown distribution"
+                self.register(ep.name, ep.value, origin=f"plugin {dist}")
+        return self._entries
+
+
+methods = Registry("method", "vinebench.methods", "vinebench.methods.catalogue")
+protocols = Registry("protocol", "vinebench.protocols", "vinebench.protocols.catalogue")
+
+
+def parse_method_spec(spec: str) -> tuple[str, str | None]:
+    """'name' or 'name+variant' -> (name, variant)."""
+    name, plus, variant = spec.partition("+")
+    if plus and not variant:
+        raise UnknownNameError(f"method {spec!r} names no variant after '+'")
+    return name, (variant or None)
+
+
+def method_entry(name: str):
+    """The MethodEntry registered under `name`."""
+    from vinebench.methods.base import MethodEntry
+
+    entry = methods.load(name)
+    if not isinstance(entry, MethodEntry):
+        raise VinebenchError(f"method {name!r} ({methods.registration(name).target}) is a "
+                             f"{type(entry).__name__}, not a vinebench.methods.base.MethodEntry")
+    return entry
+
+
+def build_method(spec: str, **overrides: Any):
+    """Build the method named by 'name' or 'name+variant', with optional config overrides."""
+    name, variant = parse_method_spec(spec)
+    return method_entry(name).build(variant, **overrides)
+
+
+def protocol(name: str):
+    """The Protocol registered under `name`."""
+    from vinebench.protocols.base import Protocol
+
+    obj = protocols.load(name)
+    if not isinstance(obj, Protocol):
+        raise VinebenchError(f"protocol {name!r} ({protocols.registration(name).target}) is a "
+                             f"{type(obj).__name__}, not a vinebench.protocols.base.Protocol")
+    return obj

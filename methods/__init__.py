@@ -1,0 +1,1 @@
+"""Place-recognition methods, each behind the `Method` interface of `vinebench.methods.base`."""

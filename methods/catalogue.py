@@ -1,0 +1,7 @@
+"""The built-in methods: registry name -> "module:attr" of its MethodEntry."""
+
+ENTRIES: dict[str, str] = {
+    "random": "vinebench.methods.random_baseline:ENTRY",
+    "scan_context": "vinebench.methods.scan_context:ENTRY",
+    "fpfh": "vinebench.methods.fpfh:ENTRY",
+}

@@ -1,0 +1,56 @@
+"""Shared fixtures: an isolated cache folder and small hand-made dataset stores."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vinebench.data.store import RunData, write_store
+from vinebench.protocols.catalogue import TEMPO_ZONE_CENTRES
+
+
+@pytest.fixture(autouse=True)
+def isolated_cache(tmp_path_factory, monkeypatch) -> Path:
+    cache = tmp_path_factory.mktemp("cache")
+    monkeypatch.setenv("VINEBENCH_CACHE", str(cache))
+    return cache
+
+
+def scan_rows(campaign: str, run: str, xy: np.ndarray, sensor: str = "livox") -> pd.DataFrame:
+    return pd.DataFrame({
+        "scan_id": [f"{campaign}_{run}_{sensor}_{i}" for i in range(len(xy))],
+        "site": "aglie", "section": "trellis", "campaign": campaign, "date": campaign,
+        "month": int(campaign[5:7]), "run": run, "sensor": sensor,
+        "timestamp": np.arange(len(xy), dtype=float), "easting": xy[:, 0], "northing": xy[:, 1],
+        "utm_zone": 32, "fix_status": 2,
+    })
+
+
+def cloud_at(xy: np.ndarray, seed: int, n: int = 200) -> np.ndarray:
+    """A cloud that depends on the place only (plus a little per-scan noise)."""
+    place = np.random.default_rng([int(round(xy[0])), int(round(xy[1]))])
+    pts = place.uniform(-20, 20, (n, 3)).astype(np.float32)
+    pts += np.random.default_rng(seed).normal(0, 0.01, pts.shape).astype(np.float32)
+    return np.c_[pts, np.ones(n, np.float32)]
+
+
+def make_store(root: Path, runs: dict[tuple[str, str], np.ndarray], clouds=None) -> Path:
+    """A tempo-vine/livox store with one run per (campaign, run) key at the given positions."""
+    data = []
+    for j, ((campaign, run), xy) in enumerate(runs.items()):
+        cl = clouds[(campaign, run)] if clouds else [cloud_at(p, 100 * j + i) for i, p in enumerate(xy)]
+        data.append(RunData(scan_rows(campaign, run, xy), cl))
+    write_store(root, "tempo-vine", data)
+    return root
+
+
+@pytest.fixture
+def zone_store(tmp_path) -> Path:
+    """Two runs of 30 scans along a line through the first TEMPO-VINE test zone, 2 m apart."""
+    cx, cy = TEMPO_ZONE_CENTRES[0]
+    line = np.c_[np.full(30, cx), cy - 29 + 2.0 * np.arange(30)]
+    return make_store(tmp_path / "store", {("2024-02-15", "run1"): line,
+                                           ("2024-02-15", "run2"): line + [0.5, 0.3]})
