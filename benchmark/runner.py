@@ -20,6 +20,7 @@ from vinebench.eval.metrics import PairMetrics, needed_k, pair_metrics, summaris
 from vinebench.eval.ranking import rank
 from vinebench.hashing import config_hash
 from vinebench.progress import progress_bar
+from vinebench.protocols.describe import leakage
 from vinebench.provenance import provenance
 from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
 
@@ -138,6 +139,7 @@ def run(opts: RunOptions) -> RunOutcome:
                 advance(1)
             summary = summarise(split_pairs)
             split_docs.append({"label": split.label, "train": int(len(split.train)),
+                               "leakage": leakage(table, split),
                                "positive_radius": split.positive_radius,
                                "tuple_radii": list(split.tuple_radii), **vars(summary),
                                "pairs": [p.to_dict() for p in split_pairs]})

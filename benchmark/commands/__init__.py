@@ -3,5 +3,7 @@
 MODULES = (
     "vinebench.commands.run",
     "vinebench.commands.listing",
+    "vinebench.commands.protocols",
+    "vinebench.commands.suite",
     "vinebench.commands.bench",
 )

@@ -1,0 +1,52 @@
+"""`vinebench suite list` and `vinebench suite run NAME`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def register(sub) -> None:
+    from vinebench.runner import OVERWRITE_MODES
+
+    parser = sub.add_parser("suite", help="run the grids that regenerate the paper's tables")
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    p = actions.add_parser("list", help="the named suites")
+    p.set_defaults(func=list_main)
+    p = actions.add_parser("run", help="run every cell of a suite (complete cells are kept)")
+    p.add_argument("name")
+    p.add_argument("--data", type=Path, action="append", default=[],
+                   help="dataset store folder, once per dataset (default: the built-in data sets)")
+    p.add_argument("--out", type=Path, default=Path("runs"), help="results folder (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--overwrite", choices=OVERWRITE_MODES, default="missing")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run_main)
+
+
+def list_main(args) -> int:
+    from tabulate import tabulate
+
+    from vinebench.protocols.suites import SUITES
+
+    print(tabulate([{"name": s.name, "cells": len(s.cells()), "paper table": s.paper_table,
+                     "description": s.description} for s in SUITES.values()], headers="keys"))
+    return 0
+
+
+def run_main(args) -> int:
+    from tabulate import tabulate
+
+    from vinebench.suite import run_suite
+
+    outcomes = run_suite(args.name, args.data, args.out, args.overwrite, args.quiet, args.seed)
+    rows = []
+    for o in outcomes:
+        rec = o.record or {}
+        r = rec.get("recall_at")
+        rows.append({"method": o.method, "protocol": o.protocol, "status": o.status,
+                     "R@1": r[0] if r else None, "R@1%": rec.get("recall_at_1pct"),
+                     "detail": o.detail or (str(o.path) if o.path else "")})
+    print(tabulate(rows, headers="keys", floatfmt=".2f", missingval="-"))
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "reused", "missing", "failed")}
+    print(", ".join(f"{n} {s}" for s, n in counts.items()))
+    return 1 if counts["failed"] else 0
