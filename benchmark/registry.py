@@ -73,8 +73,8 @@ class Registry:
             f"unknown {self.kind} {name!r}" + (f"; did you mean {hint}?" if hint else "")
             + f" (`vinebench list {self.kind}s` shows them all)")
 
-    def load(self, name: str) -> Any:
-        """The object the name points at, imported on first use."""
+    def load(self, name: str, expected: type | None = None) -> Any:
+        """The object the name points at, imported on first use (checked to be an `expected`)."""
         name = self.resolve(name)
         if name not in self._loaded:
             reg = self._all()[name]
@@ -88,7 +88,12 @@ class Registry:
                     f"{self.kind} {name!r} ({reg.origin}) cannot be loaded from {reg.target}: {exc}; "
                     "check that its package is installed") from None
             self._loaded[name] = obj
-        return self._loaded[name]
+        obj = self._loaded[name]
+        if expected is not None and not isinstance(obj, expected):
+            raise VinebenchError(
+                f"{self.kind} {name!r} ({self._all()[name].target}) is a {type(obj).__name__}, "
+                f"not a {expected.__module__}.{expected.__qualname__}")
+        return obj
 
     def _all(self) -> dict[str, Registration]:
         if self._entries is None:
@@ -118,11 +123,7 @@ def method_entry(name: str):
     """The MethodEntry registered under `name`."""
     from vinebench.methods.base import MethodEntry
 
-    entry = methods.load(name)
-    if not isinstance(entry, MethodEntry):
-        raise VinebenchError(f"method {name!r} ({methods.registration(name).target}) is a "
-                             f"{type(entry).__name__}, not a vinebench.methods.base.MethodEntry")
-    return entry
+    return methods.load(name, MethodEntry)
 
 
 def build_method(spec: str, **overrides: Any):
@@ -135,8 +136,4 @@ def protocol(name: str):
     """The Protocol registered under `name`."""
     from vinebench.protocols.base import Protocol
 
-    obj = protocols.load(name)
-    if not isinstance(obj, Protocol):
-        raise VinebenchError(f"protocol {name!r} ({protocols.registration(name).target}) is a "
-                             f"{type(obj).__name__}, not a vinebench.protocols.base.Protocol")
-    return obj
+    return protocols.load(name, Protocol)
