@@ -97,7 +97,7 @@ def test_a_run_killed_midway_leaves_no_record_and_the_rerun_completes(tmp_path, 
     line = np.c_[np.full(40, cx), cy - 20 + 1.0 * np.arange(40)]
     rng = np.random.default_rng(0)
     runs = {("2024-02-15", "run1"): line, ("2024-02-15", "run2"): line + 0.2}
-    clouds = {k: [rng.uniform(-30, 30, (20000, 4)).astype(np.float32) for _ in range(40)] for k in runs}
+    clouds = {k: [rng.uniform(-15, 15, (3000, 4)).astype(np.float32) for _ in range(40)] for k in runs}
     store = make_store(tmp_path / "s", runs, clouds)
     out = tmp_path / "o"
     args = [sys.executable, "-m", "vinebench", "run", "--method", "fpfh", "--protocol",

@@ -1,0 +1,87 @@
+"""`fpfh`: the mean Fast Point Feature Histogram of a scan (Rusu et al., ICRA 2009), with Open3D.
+
+Pipeline per cloud: voxel_down_sample(voxel); estimate_normals with a hybrid radius / max-nn search;
+normals flipped toward +z (without a consistent orientation the features would depend on the sign each
+normal happens to get); compute_fpfh_feature with a hybrid search, 33 x M; descriptor = mean over the
+M points, L2-normalised, compared by cosine similarity.
+
+Degenerate clouds: a cloud with fewer than `min_points` points after the downsample (an empty cloud
+included), or whose features are all zero (every point with too few neighbours), gets the all-zero
+descriptor, which the ranking treats as cosine 0 with everything.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from vinebench.methods.base import MethodEntry, MethodMeta, Progress
+
+DIM = 33
+
+META = MethodMeta(
+    name="fpfh", family="handcrafted", learned=False, dim=DIM, similarity="cosine",
+    citation="Rusu, Blodow and Beetz, Fast Point Feature Histograms (FPFH) for 3D Registration, "
+             "ICRA 2009",
+    description="Mean FPFH over the voxel-downsampled scan (Open3D), L2-normalised",
+)
+
+
+class FPFH:
+    meta = META
+
+    def __init__(self, config: dict[str, Any]):
+        self.config = dict(config)
+
+    def describe(self, cloud: np.ndarray) -> np.ndarray:
+        import open3d as o3d
+
+        c = self.config
+        out = np.zeros(DIM, dtype=np.float32)
+        xyz = np.asarray(cloud)[:, :3].astype(np.float64)
+        if len(xyz) < int(c["min_points"]):
+            return out
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+        pcd = pcd.voxel_down_sample(float(c["voxel"]))
+        if len(pcd.points) < int(c["min_points"]):
+            return out
+        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(
+            radius=float(c["normal_radius"]), max_nn=int(c["normal_max_nn"])))
+        pcd.orient_normals_to_align_with_direction(np.array([0.0, 0.0, 1.0]))
+        search = o3d.geometry.KDTreeSearchParamHybrid(radius=float(c["feature_radius"]),
+                                                      max_nn=int(c["feature_max_nn"]))
+        features = o3d.pipelines.registration.compute_fpfh_feature(pcd, search)
+        mean = np.asarray(features.data).mean(axis=1)
+        norm = np.linalg.norm(mean)
+        if norm > 0:
+            out[:] = mean / norm
+        return out
+
+    def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
+        import open3d as o3d
+
+        out = np.empty((len(clouds), DIM), dtype=np.float32)
+        # Open3D's thread limit (TBB; OMP_NUM_THREADS is ignored) is process-wide: set it for this call.
+        set_threads = getattr(o3d.utility, "set_max_threads", None)
+        get_threads = getattr(o3d.utility, "get_max_threads", None)
+        previous = get_threads() if get_threads is not None else 0
+        if set_threads is not None:
+            set_threads(int(self.config["threads"]))
+        try:
+            for i, cloud in enumerate(clouds):
+                out[i] = self.describe(cloud)
+                if progress is not None:
+                    progress(1)
+        finally:
+            if set_threads is not None:
+                set_threads(previous)
+        return out
+
+
+ENTRY = MethodEntry(
+    meta=META, factory=FPFH,
+    defaults={"voxel": 0.15, "normal_radius": 0.5, "normal_max_nn": 30, "feature_radius": 0.75,
+              "feature_max_nn": 100, "threads": 2, "min_points": 10},
+)
