@@ -3,4 +3,5 @@
 MODULES = (
     "vinebench.bench.retrieval",
     "vinebench.bench.embed",
+    "vinebench.bench.ingest",
 )

@@ -6,4 +6,5 @@ MODULES = (
     "vinebench.commands.protocols",
     "vinebench.commands.suite",
     "vinebench.commands.bench",
+    "vinebench.commands.data",
 )

@@ -12,10 +12,14 @@ reader sees the store as it was before a write or after it, never in between.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import re
+import struct
+import tempfile
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -143,55 +147,78 @@ class DatasetStore:
 
 
 def _fingerprint(index_bytes: bytes) -> str:
-    import hashlib
-
     # The index names every scan file by its content hash, so hashing it covers the scans too.
     return hashlib.sha256(index_bytes).hexdigest()[:32]
 
 
 def write_store(root: Path | str, dataset: str, runs: Iterable[RunData], *, synthetic: bool = False,
-                source: dict | None = None) -> DatasetStore:
-    """Add runs to the store at `root` (created if absent); a run already there is replaced whole."""
+                source: dict | Callable[[], dict] | None = None) -> DatasetStore:
+    """Add runs to the store at `root` (created if absent); a run already there is replaced whole.
+
+    `runs` may be a generator and each run's `clouds` a lazy sequence: runs are written one at a
+    time and clouds are streamed to disk, so memory does not grow with the data. `source` (what the
+    data was made from) may be a callable, asked after the last run was written. If anything fails
+    (or the write is interrupted) the files this call wrote are removed and the store is as before.
+    """
     root = Path(root)
-    (root / "scans").mkdir(parents=True, exist_ok=True)
-    old_table = None
-    old_meta: dict = {}
-    if (root / STORE_FILE).is_file():
-        old = DatasetStore.open(root)
-        if old.dataset != dataset:
-            raise DataError(f"store {root} holds dataset {old.dataset!r}, not {dataset!r}: "
-                            "use another --out folder")
-        old_table, old_meta = old.table, old.meta
-    new_tables = []
-    for run in runs:
-        new_tables.append(_write_run(root, dataset, run))
-    if not new_tables:
-        raise DataError(f"nothing to write into {root}: no run has any scan left")
-    new = pd.concat(new_tables, ignore_index=True)
-    if old_table is not None:
-        replaced = set(new["path"].map(_run_of_path))
-        keep = old_table[~old_table["path"].map(_run_of_path).isin(replaced)]
-        new = pd.concat([keep, new], ignore_index=True)
-    new = new.sort_values(["site", "section", "campaign", "run", "sensor", "timestamp"],
-                          kind="stable").reset_index(drop=True)
-    if new["scan_id"].duplicated().any():
-        dup = new.loc[new["scan_id"].duplicated(), "scan_id"].iloc[0]
-        raise DataError(f"scan id {dup!r} occurs twice in {root}: each scan needs its own id")
-    index_bytes = new[list(INDEX_COLUMNS)].to_csv(index=False).encode()
-    fingerprint = _fingerprint(index_bytes)
-    index_name = f"index-{fingerprint[:16]}.csv"
-    atomic_write_bytes(root / index_name, index_bytes)
-    meta = {
-        "schema": STORE_SCHEMA,
-        "dataset": dataset,
-        "fingerprint": fingerprint,
-        "index": index_name,
-        "synthetic": bool(synthetic or old_meta.get("synthetic", False)),
-        "scans": int(len(new)),
-        "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "source": source if source is not None else old_meta.get("source", {}),
-    }
-    atomic_write_text(root / STORE_FILE, json.dumps(meta, indent=2) + "\n")
+    created = [p for p in (root / "scans", root, *root.parents) if not p.exists()][::-1]
+    written: list[Path] = []
+    try:
+        (root / "scans").mkdir(parents=True, exist_ok=True)
+        old_table = None
+        old_meta: dict = {}
+        if (root / STORE_FILE).is_file():
+            old = DatasetStore.open(root)
+            if old.dataset != dataset:
+                raise DataError(f"store {root} holds dataset {old.dataset!r}, not {dataset!r}: "
+                                "use another --out folder")
+            old_table, old_meta = old.table, old.meta
+        new_tables = []
+        for run in runs:
+            table, fresh = _write_run(root, dataset, run)
+            new_tables.append(table)
+            if fresh is not None:
+                written.append(fresh)
+        if not new_tables:
+            raise DataError(f"nothing to write into {root}: no run has any scan left")
+        new = pd.concat(new_tables, ignore_index=True)
+        if old_table is not None:
+            replaced = set(new["path"].map(_run_of_path))
+            keep = old_table[~old_table["path"].map(_run_of_path).isin(replaced)]
+            new = pd.concat([keep, new], ignore_index=True)
+        new = new.sort_values(["site", "section", "campaign", "run", "sensor", "timestamp"],
+                              kind="stable").reset_index(drop=True)
+        if new["scan_id"].duplicated().any():
+            dup = new.loc[new["scan_id"].duplicated(), "scan_id"].iloc[0]
+            raise DataError(f"scan id {dup!r} occurs twice in {root}: each scan needs its own id")
+        index_bytes = new[list(INDEX_COLUMNS)].to_csv(index=False).encode()
+        fingerprint = _fingerprint(index_bytes)
+        index_name = f"index-{fingerprint[:16]}.csv"
+        if not (root / index_name).exists():
+            written.append(root / index_name)
+        atomic_write_bytes(root / index_name, index_bytes)
+        if callable(source):
+            source = source()
+        meta = {
+            "schema": STORE_SCHEMA,
+            "dataset": dataset,
+            "fingerprint": fingerprint,
+            "index": index_name,
+            "synthetic": bool(synthetic or old_meta.get("synthetic", False)),
+            "scans": int(len(new)),
+            "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "source": source if source is not None else old_meta.get("source", {}),
+        }
+        atomic_write_text(root / STORE_FILE, json.dumps(meta, indent=2) + "\n")  # the commit
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        for path in reversed(created):
+            try:
+                path.rmdir()
+            except OSError:
+                pass
+        raise
     _collect_garbage(root, index_name, set(new["path"]))
     return DatasetStore.open(root)
 
@@ -200,7 +227,30 @@ def _run_of_path(rel: str) -> str:
     return Path(rel).stem.rsplit("-", 1)[0]
 
 
-def _write_run(root: Path, dataset: str, run: RunData) -> pd.DataFrame:
+_NPY_HEADER_SIZE = 128
+
+
+def _npy_header(rows: int) -> bytes:
+    """A .npy (version 1.0) header for a C-order float32 (rows, 4) array, always 128 bytes, so
+    the data can be streamed before its length is known."""
+    text = "{'descr': '<f4', 'fortran_order': False, 'shape': (%d, 4), }" % rows
+    body = _NPY_HEADER_SIZE - 10
+    return b"\x93NUMPY\x01\x00" + struct.pack("<H", body) + (text.ljust(body - 1) + "\n").encode()
+
+
+def _as_xyzi(cloud) -> np.ndarray:
+    c = np.asarray(cloud, dtype=np.float32)
+    if c.ndim != 2:
+        c = c.reshape(len(c), -1) if c.size else np.zeros((len(c), 4), np.float32)
+    c = c[:, :4]
+    if c.shape[1] < 4:
+        c = np.pad(c, ((0, 0), (0, 4 - c.shape[1])))
+    return np.ascontiguousarray(c, dtype="<f4")
+
+
+def _write_run(root: Path, dataset: str, run: RunData) -> tuple[pd.DataFrame, Path | None]:
+    """Stream one run's clouds into scans/<run>-<hash>.npy; returns its index rows and the file
+    when this call created it (None when identical content was already there)."""
     rows = run.rows.reset_index(drop=True).copy()
     if len(rows) != len(run.clouds):
         raise ValueError(f"{len(rows)} rows but {len(run.clouds)} clouds")
@@ -208,35 +258,49 @@ def _write_run(root: Path, dataset: str, run: RunData) -> pd.DataFrame:
     if len(keys) != 1:
         raise ValueError(f"a run must have one (site, section, campaign, run, sensor), got {keys}")
     name = run_key(*keys.pop())
-    clouds = [_as_xyzi(c, name) for c in run.clouds]
-    counts = np.array([len(c) for c in clouds], dtype=np.int64)
-    points = np.concatenate(clouds) if clouds else np.zeros((0, 4), np.float32)
-    rel = f"scans/{name}-{array_hash(points, 16)}.npy"
-    if not (root / rel).exists():
-        import io
-
-        buf = io.BytesIO()
-        np.save(buf, points)
-        atomic_write_bytes(root / rel, buf.getvalue())
+    counts: list[int] = []
+    shas: list[str] = []
+    content = hashlib.blake2b(digest_size=8)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{name}{TMP_MARK}", suffix=".npy", dir=root / "scans")
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(b"\0" * _NPY_HEADER_SIZE)
+            for cloud in run.clouds:
+                c = _as_xyzi(cloud)
+                sha = array_hash(c)
+                counts.append(len(c))
+                shas.append(sha)
+                content.update(f"{sha}:{len(c)};".encode())
+                if c.size:
+                    f.write(memoryview(c).cast("B"))
+            f.seek(0)
+            f.write(_npy_header(int(sum(counts))))
+            f.flush()
+            os.fsync(f.fileno())
+        rel = f"scans/{name}-{content.hexdigest()}.npy"
+        target = root / rel
+        fresh = None
+        if target.exists():
+            tmp.unlink()
+        else:
+            os.replace(tmp, target)
+            fresh = target
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    counts_arr = np.asarray(counts, dtype=np.int64)
     rows["dataset"] = dataset
     rows["path"] = rel
-    rows["start"] = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    rows["count"] = counts
-    rows["sha"] = [array_hash(c) for c in clouds]
+    rows["start"] = np.concatenate([[0], np.cumsum(counts_arr)[:-1]]).astype(np.int64)
+    rows["count"] = counts_arr
+    rows["sha"] = shas
     missing = [c for c in INDEX_COLUMNS if c not in rows.columns]
     if missing:
+        if fresh is not None:
+            fresh.unlink(missing_ok=True)
         raise ValueError(f"run {name} rows lack columns {missing}")
-    return rows[list(INDEX_COLUMNS)]
-
-
-def _as_xyzi(cloud: np.ndarray, run: str) -> np.ndarray:
-    """(N, 4) float32: x, y, z, intensity (0 where the source has none)."""
-    cloud = np.asarray(cloud, dtype=np.float32)
-    if cloud.ndim != 2 or cloud.shape[1] < 3:
-        raise ValueError(f"run {run}: a cloud must be (points, 3+), got shape {cloud.shape}")
-    if cloud.shape[1] == 3:
-        return np.c_[cloud, np.zeros(len(cloud), np.float32)]
-    return np.ascontiguousarray(cloud[:, :4])
+    return rows[list(INDEX_COLUMNS)], fresh
 
 
 def _collect_garbage(root: Path, index_name: str, paths: set[str]) -> None:

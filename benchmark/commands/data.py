@@ -1,0 +1,100 @@
+"""`vinebench data ingest|info ...`: real data into a dataset store, and what a store holds.
+
+Each subcommand is one `_add_<name>(subparsers)` function listed in SUBCOMMANDS; add another (such as
+`data synth`) by writing its function and listing it there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def register(sub) -> None:
+    parser = sub.add_parser("data", help="ingest real data into a dataset store, or describe one",
+                            description="Dataset stores: `data ingest` writes one from ROS bags or "
+                                        "CSV exports, `data info` describes one.")
+    commands = parser.add_subparsers(dest="data_command", required=True, metavar="SUBCOMMAND")
+    for add in SUBCOMMANDS:
+        add(commands)
+
+
+def _add_ingest(commands) -> None:
+    from vinebench.data.sampling import DEFAULT_MAX_GAP
+
+    p = commands.add_parser(
+        "ingest", help="ingest ROS bags or CSV exports into a dataset store",
+        description="Read ROS 1 bags (.bag), ROS 2 bags (MCAP or sqlite3) or the CSV export "
+                    "layout, place each scan on the GNSS track, keep one scan every --step metres "
+                    "and add the runs to the store at --out (a run already there is replaced).",
+        epilog="Campaign, date, run and section come from the file and folder names (dates such "
+               "as 2022-03-15, run1, trellis / vineyard / pergola); --mapping FILE (JSON or YAML, "
+               '{"<glob>": {"campaign": ..., "date": ..., "run": ..., "section": ...}}) sets what '
+               "the names do not say.")
+    p.add_argument("paths", nargs="+", type=Path, metavar="PATH",
+                   help="a bag, a ROS 2 bag folder, a CSV export folder, or a folder holding them")
+    p.add_argument("--dataset", required=True, choices=["tempo-vine", "blt"])
+    p.add_argument("--sensor", required=True, choices=["velodyne", "livox", "ouster"])
+    p.add_argument("--out", required=True, type=Path, metavar="STORE",
+                   help="the dataset store folder (created if absent)")
+    p.add_argument("--step", type=float, default=None, metavar="M",
+                   help="sampling distance in metres (default: 1 for tempo-vine, 0.5 for blt)")
+    p.add_argument("--lidar-topic", default=None, metavar="T",
+                   help="the lidar topic (default: found by message type)")
+    p.add_argument("--gnss-topic", default=None, metavar="T",
+                   help="the NavSatFix topic (default: found by message type)")
+    p.add_argument("--keep-going", action="store_true",
+                   help="skip inputs that cannot be read (listed in the summary) instead of "
+                        "stopping at the first")
+    p.add_argument("--mapping", type=Path, default=None, metavar="FILE",
+                   help="JSON/YAML file of name -> campaign/date/month/run/section/site overrides")
+    p.add_argument("--max-gap", type=float, default=DEFAULT_MAX_GAP, metavar="S",
+                   help="drop scans between two fixes more than S seconds apart "
+                        "(default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run_ingest)
+
+
+def _add_info(commands) -> None:
+    p = commands.add_parser("info", help="campaigns, runs, sensors, scan counts and extent of a store")
+    p.add_argument("store", type=Path, metavar="STORE")
+    p.add_argument("--json", action="store_true", help="print JSON (the total is `scans`)")
+    p.set_defaults(func=run_info)
+
+
+SUBCOMMANDS = [_add_ingest, _add_info]
+
+
+def run_ingest(args: argparse.Namespace) -> int:
+    from vinebench.data.ingest import IngestFailed, ingest, summary_text
+
+    try:
+        report = ingest(args.paths, args.dataset, args.sensor, args.out, step=args.step,
+                        lidar_topic=args.lidar_topic, gnss_topic=args.gnss_topic,
+                        keep_going=args.keep_going, mapping=args.mapping, max_gap=args.max_gap,
+                        quiet=args.quiet)
+    except IngestFailed as exc:
+        _print_report(exc.report, args.json, summary_text)
+        raise
+    _print_report(report, args.json, summary_text)
+    return 0
+
+
+def _print_report(report, as_json: bool, summary_text) -> None:
+    if as_json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(summary_text(report))
+    sys.stdout.flush()
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from vinebench.data.info import info_text, store_info
+    from vinebench.data.store import DatasetStore
+
+    info = store_info(DatasetStore.open(args.store))
+    print(json.dumps(info, indent=2) if args.json else info_text(info))
+    return 0

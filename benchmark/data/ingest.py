@@ -1,0 +1,447 @@
+"""Real data into the dataset store: bags and CSV exports -> sampled, positioned scans.
+
+For each input (a recording): find its lidar and GNSS topics, name it (site, section, campaign, run),
+survey it (every scan time, every fix), drop unusable fixes, place scans on the GNSS track, sample
+them every `step` metres, then decode only the sampled scans, remove zero and NaN points and stream
+them to the store. Runs are written one at a time through write_store, which commits them all at
+once at the end (or leaves the store as it was). Everything read, kept and dropped is counted.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vinebench.data.gnss import SITE_ZONES, Drops, check_zone, zone_of
+from vinebench.data.naming import (Mapping, Names, apply_mapping, complete, load_mapping,
+                                   parse_path, recording_name)
+from vinebench.data.pointcloud2 import clean_points
+from vinebench.data.sampling import DEFAULT_MAX_GAP, DEFAULT_STEP, plan_run
+from vinebench.data.sources import BagSource, discover
+from vinebench.data.store import STORE_FILE, DatasetStore, RunData, run_key, write_store
+from vinebench.errors import DataError
+from vinebench.progress import progress_bar
+
+DATASETS = ("tempo-vine", "blt")
+SENSORS = {"tempo-vine": ("velodyne", "livox"), "blt": ("ouster",)}
+BLT_SITE_OF_ZONE = {34: "ktima", 30: "riseholme"}
+
+
+@dataclass
+class SourceReport:
+    """What happened to one input."""
+
+    input: str
+    storage: str = ""
+    run: str = ""
+    names: dict = field(default_factory=dict)
+    lidar_topic: str = ""
+    gnss_topic: str = ""
+    time_base: str = ""
+    scans_read: int = 0
+    scans_kept: int = 0
+    fixes_read: int = 0
+    fixes_used: int = 0
+    points_kept: int = 0
+    drops: Drops = field(default_factory=Drops)
+    error: str | None = None
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["drops"] = [{"what": w, "reason": r, "count": c} for (w, r), c in self.drops.counts.items()]
+        return d
+
+
+@dataclass
+class IngestReport:
+    store: str
+    dataset: str
+    sensor: str
+    step: float
+    sources: list[SourceReport] = field(default_factory=list)
+    scans_in_store: int = 0
+    fingerprint: str = ""
+    seconds: float = 0.0
+
+    @property
+    def ingested(self) -> list[SourceReport]:
+        return [s for s in self.sources if s.error is None and s.scans_kept]
+
+    @property
+    def skipped(self) -> list[SourceReport]:
+        return [s for s in self.sources if s.error is not None]
+
+    def to_dict(self) -> dict:
+        return {"store": self.store, "dataset": self.dataset, "sensor": self.sensor,
+                "step_m": self.step, "runs": len(self.ingested),
+                "scans_read": sum(s.scans_read for s in self.ingested),
+                "scans_kept": sum(s.scans_kept for s in self.ingested),
+                "skipped": len(self.skipped), "scans_in_store": self.scans_in_store,
+                "fingerprint": self.fingerprint, "seconds": round(self.seconds, 3),
+                "inputs": [s.to_dict() for s in self.sources]}
+
+
+class IngestFailed(DataError):
+    """Nothing could be ingested; `report` says what happened to each input."""
+
+    def __init__(self, message: str, report: IngestReport):
+        super().__init__(message)
+        self.report = report
+
+
+class CloudSpill(Sequence):
+    """Clouds appended to a temporary file and read back one at a time (a lazy Sequence)."""
+
+    def __init__(self, folder: Path):
+        self.path = Path(tempfile.mkstemp(prefix="spill-", suffix=".f32", dir=folder)[1])
+        self._f = open(self.path, "w+b")
+        self._offsets: list[int] = []
+        self._counts: list[int] = []
+
+    def append(self, cloud: np.ndarray) -> None:
+        c = np.ascontiguousarray(cloud, dtype="<f4").reshape(-1, 4)
+        self._offsets.append(self._f.seek(0, 2))
+        self._counts.append(len(c))
+        if c.size:
+            self._f.write(memoryview(c).cast("B"))
+
+    def __len__(self) -> int:
+        return len(self._counts)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        i %= len(self)
+        self._f.flush()
+        self._f.seek(self._offsets[i])
+        data = self._f.read(self._counts[i] * 16)
+        return np.frombuffer(data, dtype="<f4").reshape(-1, 4)
+
+    def close(self) -> None:
+        self._f.close()
+        self.path.unlink(missing_ok=True)
+
+
+@dataclass
+class _Planned:
+    src: object
+    names: Names
+    rep: SourceReport
+    recording: str
+    key: str = ""
+    zone: int = 0
+
+
+def _short(name: str) -> str:
+    return Path(name.split(" (+")[0]).name or name
+
+
+def ingest(paths: Sequence[Path | str], dataset: str, sensor: str, out: Path | str, *,
+           step: float | None = None, lidar_topic: str | None = None,
+           gnss_topic: str | None = None, keep_going: bool = False,
+           mapping: Path | str | Mapping | None = None, max_gap: float = DEFAULT_MAX_GAP,
+           quiet: bool = False, synthetic: bool = False) -> IngestReport:
+    """Ingest bags / CSV exports under `paths` into the store at `out` (see the module doc).
+
+    Raises DataError naming the input and the fix for bad input; with keep_going an input that
+    fails is skipped and reported instead (IngestFailed when none is left).
+    """
+    t0 = time.perf_counter()
+    if dataset not in DATASETS:
+        raise DataError(f"unknown dataset {dataset!r}: use one of {', '.join(DATASETS)}")
+    if sensor not in SENSORS[dataset]:
+        have = "; ".join(f"{d}: {', '.join(s)}" for d, s in SENSORS.items())
+        raise DataError(f"{dataset} has no {sensor} scans ({have}): check --sensor")
+    step = DEFAULT_STEP[dataset] if step is None else float(step)
+    if not step > 0:
+        raise DataError(f"--step must be a positive distance in metres, not {step}")
+    if not max_gap > 0:
+        raise DataError(f"--max-gap must be a positive time in seconds, not {max_gap}")
+    if not paths:
+        raise DataError("no input given: pass bags, bag folders or CSV exports to ingest")
+    mapping = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
+    out = Path(out)
+    old = _open_existing(out, dataset)
+    report = IngestReport(str(out), dataset, sensor, step)
+
+    def fail(rep: SourceReport, exc: DataError) -> None:
+        rep.error = str(exc)
+        if not keep_going:
+            raise exc
+        if rep not in report.sources:
+            report.sources.append(rep)
+
+    sources, problems = discover([Path(p) for p in paths])
+    for path, why in problems:
+        fail(SourceReport(path), DataError(f"{path} {why}"))
+
+    planned: list[_Planned] = []
+    for src in sources:
+        rep = SourceReport(src.name, storage=src.storage)
+        try:
+            probe = src.probe(sensor, lidar_topic, gnss_topic)
+            rep.lidar_topic, rep.gnss_topic = probe.lidar_topic, probe.gnss_topic
+            names = apply_mapping(parse_path(src.target), src.target, mapping)
+            start_s = probe.start_ns / 1e9 if probe.start_ns else None
+            names = complete(names, dataset, start_s, src.name)
+            if names.site is None:
+                names = _site_from_gnss(src, names, dataset)
+            planned.append(_Planned(src, names, rep, recording_name(src.target)))
+        except DataError as exc:
+            fail(rep, exc)
+    zones = _zones(old, out)
+    _assign_runs(planned, old, sensor)
+    for p in planned:
+        p.rep.names = {k: getattr(p.names, k) for k in
+                       ("site", "section", "campaign", "date", "month", "run")}
+        p.rep.names["from"] = dict(p.names.origin)
+    _check_distinct(planned)
+
+    runs_meta: dict[str, dict] = {}
+    old_runs = dict((old.meta.get("source") or {}).get("runs", {})) if old is not None else {}
+
+    def source_meta() -> dict:
+        return {"made_by": "vinebench data ingest", "dataset": dataset,
+                "runs": {**old_runs, **runs_meta}}
+
+    spill_root = Path(tempfile.mkdtemp(prefix="vinebench-ingest-"))
+
+    def runs() -> Iterator[RunData]:
+        for p in planned:
+            report.sources.append(p.rep)
+            spill = None
+            try:
+                zone = zones.get(p.names.site)
+                if zone is None:
+                    first = p.src.first_fix()
+                    if first is None:
+                        raise DataError(f"{p.src.name}: no usable GNSS fix, so its UTM zone "
+                                        "cannot be told and no scan can be placed")
+                    zone = zones[p.names.site] = zone_of(*first)
+                p.zone = zone
+                spill = CloudSpill(spill_root)
+                data = _process(p, spill, sensor, step, max_gap, quiet)
+            except DataError as exc:
+                if spill is not None:
+                    spill.close()
+                fail(p.rep, exc)
+                continue
+            runs_meta[p.key] = {
+                "inputs": [str(x) for x in getattr(p.src, "paths", [p.src.target])],
+                "recording": p.recording, "storage": p.rep.storage,
+                "lidar_topic": p.rep.lidar_topic, "gnss_topic": p.rep.gnss_topic,
+                "time_base": p.rep.time_base, "step_m": step, "max_gap_s": max_gap,
+                "names_from": dict(p.names.origin), "scans_read": p.rep.scans_read,
+                "scans_kept": p.rep.scans_kept,
+                "ingested": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            }
+            try:
+                yield data
+            finally:
+                spill.close()
+
+    try:
+        if not planned:
+            raise IngestFailed(_nothing_message(report), report)
+        store = write_store(out, dataset, runs(), synthetic=synthetic, source=source_meta)
+    except DataError as exc:
+        if isinstance(exc, IngestFailed):
+            raise
+        if not report.ingested and keep_going:
+            raise IngestFailed(_nothing_message(report), report) from None
+        raise
+    finally:
+        shutil.rmtree(spill_root, ignore_errors=True)
+    report.scans_in_store = len(store.table)
+    report.fingerprint = store.fingerprint
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+def _nothing_message(report: IngestReport) -> str:
+    n = len(report.skipped)
+    return (f"nothing was ingested into {report.store}: all {n} input(s) failed (listed above); "
+            "the store is unchanged")
+
+
+def _open_existing(out: Path, dataset: str) -> DatasetStore | None:
+    if out.exists() and not out.is_dir():
+        raise DataError(f"--out {out} is a file, not a folder: pass a folder for the store")
+    if not (out / STORE_FILE).is_file():
+        if out.is_dir() and any(p for p in out.iterdir() if not p.name.startswith(".")):
+            raise DataError(f"--out {out} is a folder with other files in it, not a dataset "
+                            "store: pass a new or empty folder, or an existing store")
+        return None
+    store = DatasetStore.open(out)
+    if store.dataset != dataset:
+        raise DataError(f"store {out} holds dataset {store.dataset!r}, not {dataset!r}: use "
+                        "another --out folder")
+    return store
+
+
+def _site_from_gnss(src, names: Names, dataset: str) -> Names:
+    first = src.first_fix()
+    where = src.name
+    if first is None:
+        raise DataError(f"{where}: no usable GNSS fix, so neither its site nor any scan position "
+                        "can be told")
+    zone = zone_of(*first)
+    site = BLT_SITE_OF_ZONE.get(zone) if dataset == "blt" else None
+    if site is None:
+        raise DataError(f"{where}: cannot tell its site: the name says none and its first fix "
+                        f"({first[0]:.5f}, {first[1]:.5f}) is in UTM zone {zone}, not one of the "
+                        f"{dataset} sites; set site in a --mapping file")
+    names.set("site", site, "GNSS")
+    return names
+
+
+def _zones(old: DatasetStore | None, out: Path) -> dict[str, int]:
+    """UTM zone of each site: the fixed ones, and those an existing store already uses."""
+    zones = dict(SITE_ZONES)
+    if old is not None:
+        for site, z in old.table.groupby("site")["utm_zone"].unique().items():
+            if len(z) > 1:
+                raise DataError(f"store {out} holds site {site!r} in several UTM zones "
+                                f"({sorted(map(int, z))}): re-create the store")
+            if site in zones and zones[site] != int(z[0]):
+                raise DataError(f"store {out} holds site {site!r} in UTM zone {int(z[0])}, but "
+                                f"{site} is in zone {zones[site]}: re-create the store")
+            zones[site] = int(z[0])
+    return zones
+
+
+def _assign_runs(planned: list[_Planned], old: DatasetStore | None, sensor: str) -> None:
+    """Give each recording whose names hold no run one: the run an earlier ingest gave the same
+    recording (any sensor), else the lowest free runN of its (site, section, campaign), in order
+    of start time."""
+    old_runs = (old.meta.get("source") or {}).get("runs", {}) if old is not None else {}
+    taken: dict[tuple, set[str]] = {}
+    by_recording: dict[tuple, str] = {}
+    if old is not None:
+        for rec in old.table[["site", "section", "campaign", "run", "sensor"]].drop_duplicates(
+                ).itertuples(index=False):
+            g = (rec.site, rec.section, rec.campaign)
+            taken.setdefault(g, set()).add(rec.run)
+            info = old_runs.get(run_key(rec.site, rec.section, rec.campaign, rec.run, rec.sensor))
+            if info and info.get("recording"):
+                by_recording[g + (info["recording"],)] = rec.run
+    for p in planned:
+        if p.names.run is not None:
+            taken.setdefault((p.names.site, p.names.section, p.names.campaign), set()).add(
+                p.names.run)
+    auto = [p for p in planned if p.names.run is None]
+    auto.sort(key=lambda p: (p.src.probe_result.start_ns or 0, p.src.name))
+    for p in auto:
+        g = (p.names.site, p.names.section, p.names.campaign)
+        reuse = by_recording.get(g + (p.recording,))
+        if reuse is not None:
+            p.names.set("run", reuse, "earlier ingest")
+            continue
+        used = taken.setdefault(g, set())
+        k = 1
+        while f"run{k}" in used:
+            k += 1
+        used.add(f"run{k}")
+        by_recording[g + (p.recording,)] = f"run{k}"
+        p.names.set("run", f"run{k}", "numbered by start time")
+    for p in planned:
+        p.key = run_key(p.names.site, p.names.section, p.names.campaign, p.names.run, sensor)
+        p.rep.run = p.key
+
+
+def _check_distinct(planned: list[_Planned]) -> None:
+    seen: dict[str, _Planned] = {}
+    for p in planned:
+        if p.key in seen:
+            raise DataError(f"inputs {seen[p.key].src.name} and {p.src.name} are both run "
+                            f"{p.key}: name their runs apart (run1, run2 in the folder names) or "
+                            "in a --mapping file")
+        seen[p.key] = p
+
+
+def _process(p: _Planned, spill: CloudSpill, sensor: str, step: float, max_gap: float,
+             quiet: bool) -> RunData:
+    src, rep, names = p.src, p.rep, p.names
+    probe = src.probe_result
+    where = src.name
+    short = _short(where)
+    with progress_bar(probe.scans + probe.fixes, f"survey {short}", quiet, unit="msg") as adv:
+        survey = src.survey(adv)
+    rep.scans_read = len(survey.scan_header_ns)
+    rep.fixes_read = len(survey.fixes["lat"])
+    fx = survey.fixes
+    usable = (fx["status"] >= 0) & np.isfinite(fx["lon"]) & ((fx["lat"] != 0) | (fx["lon"] != 0))
+    check_zone(fx["lon"][usable], p.zone, where, names.site)
+    plan = plan_run(survey.scan_header_ns, survey.scan_log_ns, fx, p.zone, step, max_gap, where,
+                    probe.lidar_topic, probe.gnss_topic)
+    rep.time_base = plan.time_base
+    rep.fixes_used = len(plan.track)
+    rep.drops = plan.drops
+    keep: list[int] = []
+    removed = empty = 0
+    total = int(plan.ordinals.max()) + 1 if isinstance(src, BagSource) else len(plan.ordinals)
+    with progress_bar(total, f"decode {short}", quiet, unit="scan") as adv:
+        for j, (_, cloud) in enumerate(src.clouds(plan.ordinals, adv)):
+            cloud, n_removed = clean_points(cloud)
+            removed += n_removed
+            if len(cloud) == 0:
+                empty += 1
+                continue
+            spill.append(cloud)
+            keep.append(j)
+            rep.points_kept += len(cloud)
+    rep.drops.add("scan", "empty after removing zero and NaN points", empty)
+    rep.drops.add("point", "zero or NaN coordinates (of sampled scans)", removed)
+    if not keep:
+        raise DataError(f"{where}: all {len(plan.ordinals)} sampled scans on {probe.lidar_topic} "
+                        "are empty after removing zero and NaN points: check --sensor and "
+                        "--lidar-topic")
+    idx = np.asarray(keep, dtype=np.int64)
+    t_ns = plan.t_ns[idx]
+    rows = pd.DataFrame({
+        "scan_id": [f"{p.key}-{int(t)}" for t in t_ns],
+        "site": names.site, "section": names.section, "campaign": names.campaign,
+        "date": names.date, "month": int(names.month), "run": names.run, "sensor": sensor,
+        "timestamp": t_ns / 1e9, "easting": plan.easting[idx], "northing": plan.northing[idx],
+        "utm_zone": int(p.zone), "fix_status": plan.status[idx].astype(np.int64),
+    })
+    rep.scans_kept = len(rows)
+    return RunData(rows, spill)
+
+
+def summary_text(report: IngestReport) -> str:
+    """The tables printed at the end of `vinebench data ingest`."""
+    from tabulate import tabulate
+
+    lines = []
+    ok = report.ingested
+    lines.append(f"ingested {len(ok)} run(s), {sum(s.scans_kept for s in ok)} scans kept of "
+                 f"{sum(s.scans_read for s in ok)} read, into {report.store} ({report.dataset}, "
+                 f"{report.sensor}, one scan every {report.step:g} m); the store holds "
+                 f"{report.scans_in_store} scans")
+    if report.sources:
+        rows = [{"input": s.input, "storage": s.storage, "run": s.run or "-",
+                 "lidar topic": s.lidar_topic, "gnss topic": s.gnss_topic,
+                 "scans read": s.scans_read, "scans kept": s.scans_kept,
+                 "fixes read": s.fixes_read, "fixes used": s.fixes_used,
+                 "time base": s.time_base, "status": "ok" if s.error is None else "skipped"}
+                for s in report.sources]
+        lines += ["", tabulate(rows, headers="keys")]
+    drops = [{"input": _short(s.input), "dropped": w, "why": r, "count": c}
+             for s in report.sources if s.error is None for (w, r), c in s.drops.counts.items()]
+    if drops:
+        lines += ["", tabulate(drops, headers="keys")]
+    if report.skipped:
+        lines += ["", tabulate([{"skipped": s.input, "why": s.error} for s in report.skipped],
+                               headers="keys")]
+    return "\n".join(lines)
+
