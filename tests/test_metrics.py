@@ -42,7 +42,7 @@ def test_pair_without_any_true_match_is_counted_not_divided_by_zero():
     ranked = np.array([[0, 1], [1, 0]])
     m = pair_metrics("none", ranked, [np.array([], int), np.array([], int)], n_database=2)
     assert m.queries_evaluated == 0 and m.queries_skipped == 2
-    assert m.recall_at == [] and m.recall_at_1pct is None and m.mrr is None
+    assert m.recall_at is None and m.recall_at_1pct is None and m.mrr is None
     s = summarise([m])
     assert s.recall_at is None and s.pairs_without_matches == 1 and s.queries_skipped == 2
 

@@ -163,3 +163,19 @@ def test_a_malformed_record_is_rejected_naming_the_file(tmp_path):
     path.write_text(json.dumps({"schema_version": 1, "method": {}}))
     with pytest.raises(RecordError, match=f"record {path}: field 'protocol' is missing"):
         results.load(path)
+
+
+def test_a_pair_without_true_matches_is_kept_in_the_record_and_counted(tmp_path):
+    here = np.c_[np.full(10, CX), CY - 9 + 2.0 * np.arange(10)]
+    far = here + [300.0, 0.0]  # a run elsewhere: its database holds no match for the others
+    runs = {("2024-02-15", "run1"): here, ("2024-02-15", "run2"): here + [0.3, 0.3],
+            ("2024-02-15", "run3"): far}
+    store = make_store(tmp_path / "s", runs)
+    rec = run(RunOptions(method="random", protocol="tempo_livox_zones", data=store,
+                         out=tmp_path / "out", quiet=True)).record
+    pairs = {p["label"]: p for p in rec["splits"][0]["pairs"]}
+    empty = [p for p in pairs.values() if p["queries_evaluated"] == 0]
+    # run3 has no query (no scan in a zone) but is a database: 3 databases x 2 query runs - 2 same
+    assert rec["pairs"] == 4 and rec["pairs_without_matches"] == len(empty) == 2
+    assert all(p["recall_at"] is None and p["recall_at_1pct"] is None for p in empty)
+    assert results.load(tmp_path / "out" / "tempo-vine" / "tempo_livox_zones" / "random.json")

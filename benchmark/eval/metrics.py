@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -31,7 +31,7 @@ class PairMetrics:
     n_database: int
     queries_evaluated: int
     queries_skipped: int
-    recall_at: list[float] = field(default_factory=list)
+    recall_at: list[float] | None = None
     recall_at_1pct: float | None = None
     mrr: float | None = None
 
