@@ -41,6 +41,7 @@ class RunOptions:
     cache: bool = True
     weights: Path | None = None
     device: str | None = None
+    preset: str = "default"
 
 
 @dataclass(frozen=True)
@@ -50,13 +51,14 @@ class RunOutcome:
     reused: bool
 
 
-def open_data(data: Path | None, dataset: str) -> DatasetStore:
-    """The store at `data`, or the default data set of `dataset`."""
+def open_data(data: Path | None, dataset: str, preset: str = "default") -> DatasetStore:
+    """The store at `data`, or else the synthetic twin of `dataset` at `preset` (built once into
+    the cache folder; see vinebench.synth)."""
     if data is not None:
         return DatasetStore.open(data)
-    from vinebench.data.demo import default_store
+    from vinebench.synth import default_store
 
-    return default_store(dataset)
+    return default_store(dataset, preset)
 
 
 def run(opts: RunOptions) -> RunOutcome:
@@ -68,7 +70,7 @@ def run(opts: RunOptions) -> RunOutcome:
     protocol = get_protocol(opts.protocol)
     overrides = _device_override(entry, opts.device)
     config = entry.config_for(variant, **overrides)
-    store = open_data(opts.data, protocol.dataset)
+    store = open_data(opts.data, protocol.dataset, opts.preset)
     if store.dataset != protocol.dataset:
         raise VinebenchError(f"protocol {protocol.name!r} is for dataset {protocol.dataset!r}, but "
                              f"{store.root} holds {store.dataset!r}: pick a {store.dataset} protocol")

@@ -58,7 +58,7 @@ def stores_by_dataset(data: list[Path]) -> dict[str, Path]:
 
 
 def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing",
-              quiet: bool = False, seed: int = 0) -> list[CellOutcome]:
+              quiet: bool = False, seed: int = 0, preset: str = "default") -> list[CellOutcome]:
     """Every cell of suite `name`; `data` holds at most one store per dataset (others: default)."""
     from vinebench.runner import RunOptions, run
 
@@ -74,7 +74,7 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
                     outcomes.append(CellOutcome(spec, proto, "missing", reason))
                 else:
                     res = run(RunOptions(method=spec, protocol=proto, data=stores.get(datasets[proto]),
-                                         out=out, seed=seed,
+                                         out=out, seed=seed, preset=preset,
                                          overwrite=overwrite, quiet=True))
                     outcomes.append(CellOutcome(spec, proto, "reused" if res.reused else "done",
                                                 record=res.record, path=res.path))

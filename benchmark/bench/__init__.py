@@ -3,5 +3,6 @@
 MODULES = (
     "vinebench.bench.retrieval",
     "vinebench.bench.embed",
+    "vinebench.bench.synth",
     "vinebench.bench.ingest",
 )

@@ -65,7 +65,13 @@ def _add_info(commands) -> None:
     p.set_defaults(func=run_info)
 
 
-SUBCOMMANDS = [_add_ingest, _add_info]
+def _add_synth(commands) -> None:
+    from vinebench.synth.cli import add_synth_parser
+
+    add_synth_parser(commands)
+
+
+SUBCOMMANDS = [_add_ingest, _add_info, _add_synth]
 
 
 def run_ingest(args: argparse.Namespace) -> int:

@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 
 def register(sub) -> None:
+    from vinebench.commands.run import add_data_options
+
     parser = sub.add_parser("protocols", help="inspect protocols")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     p = actions.add_parser("describe", help="each cell of a protocol with its scan counts, radii and zones")
     p.add_argument("name")
-    p.add_argument("--data", type=Path, help="dataset store folder (default: the built-in data set)")
+    add_data_options(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=describe_main)
 
@@ -24,7 +25,7 @@ def describe_main(args) -> int:
     from vinebench.runner import open_data
 
     proto = protocol(args.name)
-    store = open_data(args.data, proto.dataset)
+    store = open_data(args.data, proto.dataset, args.preset)
     doc = describe(proto, proto.select(store.table))
     doc["data"] = {"store": str(store.root), "fingerprint": store.fingerprint, "synthetic": store.synthetic}
     if args.json:

@@ -5,13 +5,25 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def add_data_options(p, many: bool = False) -> None:
+    """--data STORE and --preset P, shared by every command that reads a data set."""
+    if many:
+        p.add_argument("--data", type=Path, action="append", default=[],
+                       help="dataset store folder, once per dataset (default: the synthetic twins)")
+    else:
+        p.add_argument("--data", type=Path, help="dataset store folder (default: the synthetic twin "
+                                                 "of the protocol's dataset)")
+    p.add_argument("--preset", default="default",
+                   help="the twin used when --data is absent: tiny, default or full (default: %(default)s)")
+
+
 def register(sub) -> None:
     from vinebench.runner import OVERWRITE_MODES
 
     p = sub.add_parser("run", help="run one method on one protocol and keep the result record")
     p.add_argument("--method", required=True, help="method name, or name+variant (see `vinebench list methods`)")
     p.add_argument("--protocol", required=True, help="protocol name (see `vinebench list protocols`)")
-    p.add_argument("--data", type=Path, help="dataset store folder (default: the built-in data set)")
+    add_data_options(p)
     p.add_argument("--out", type=Path, default=Path("runs"), help="results folder (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the run (default: %(default)s)")
     p.add_argument("--overwrite", choices=OVERWRITE_MODES, default="missing",
@@ -46,7 +58,7 @@ def main(args) -> int:
     outcome = run(RunOptions(method=args.method, protocol=args.protocol, data=args.data,
                              out=args.out, seed=args.seed, overwrite=args.overwrite,
                              quiet=args.quiet, cache=not args.no_cache, weights=args.weights,
-                             device=args.device))
+                             device=args.device, preset=args.preset))
     rec = outcome.record
     if outcome.reused:
         print(f"record {outcome.path} is complete; nothing to do (--overwrite always recomputes it)")

@@ -6,6 +6,7 @@ from pathlib import Path
 
 
 def register(sub) -> None:
+    from vinebench.commands.run import add_data_options
     from vinebench.runner import OVERWRITE_MODES
 
     parser = sub.add_parser("suite", help="run the grids that regenerate the paper's tables")
@@ -14,8 +15,7 @@ def register(sub) -> None:
     p.set_defaults(func=list_main)
     p = actions.add_parser("run", help="run every cell of a suite (complete cells are kept)")
     p.add_argument("name")
-    p.add_argument("--data", type=Path, action="append", default=[],
-                   help="dataset store folder, once per dataset (default: the built-in data sets)")
+    add_data_options(p, many=True)
     p.add_argument("--out", type=Path, default=Path("runs"), help="results folder (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", choices=OVERWRITE_MODES, default="missing")
@@ -38,7 +38,8 @@ def run_main(args) -> int:
 
     from vinebench.suite import run_suite
 
-    outcomes = run_suite(args.name, args.data, args.out, args.overwrite, args.quiet, args.seed)
+    outcomes = run_suite(args.name, args.data, args.out, args.overwrite, args.quiet, args.seed,
+                         preset=args.preset)
     rows = []
     for o in outcomes:
         rec = o.record or {}

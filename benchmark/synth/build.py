@@ -1,0 +1,293 @@
+"""Generate a twin: write its bags, ingest them with the real ingest, cache the default store.
+
+`generate(dataset, out, preset, seed)` writes `out/bags/...` and the ingested store `out/store`,
+built in a temporary sibling folder and renamed into place, so `out` is either complete or absent.
+`default_store(dataset, preset, seed)` keeps one built store per (dataset, preset, generator version,
+seed) under the cache folder (vinebench.paths.cache_dir(), $VINEBENCH_CACHE): a builder holds a
+lock file, builds into a temporary folder and renames it into place; a concurrent caller waits for
+the lock and then uses the finished store, and leftovers of an interrupted build are removed by the
+next builder. Nothing but a renamed, complete folder is ever opened as a twin.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict
+from pathlib import Path
+
+from vinebench.data.store import STORE_FILE, DatasetStore
+from vinebench.errors import DataError, VinebenchError
+from vinebench.paths import cache_dir
+from vinebench.progress import progress_bar
+from vinebench.synth.campaigns import SENSORS, campaigns
+from vinebench.synth.presets import Preset, preset as get_preset
+
+GENERATOR = "vinebench.synth"
+# Bump whenever a change alters the bags or scans a preset and seed produce (it keys the cache).
+GENERATOR_VERSION = 1
+DATASETS = ("tempo-vine", "blt")
+
+
+def _check(dataset: str) -> None:
+    if dataset not in DATASETS:
+        raise DataError(f"no synthetic twin of dataset {dataset!r}: use one of {', '.join(DATASETS)}")
+
+
+def _workers(requested: int | None) -> int:
+    if requested is not None:
+        return max(int(requested), 1)
+    env = os.environ.get("VINEBENCH_SYNTH_WORKERS")
+    if env:
+        return max(int(env), 1)
+    return max(min(os.cpu_count() or 1, 8), 1)
+
+
+def _mp_context():
+    """fork where it is safe (Linux, and this process has not started Open3D's threads), which
+    also works from scripts without a __main__ guard; spawn otherwise."""
+    import multiprocessing as mp
+    import sys
+
+    if sys.platform.startswith("linux") and "open3d" not in sys.modules:
+        return mp.get_context("fork")
+    return mp.get_context("spawn")
+
+
+def simulate_campaigns(dataset: str, root: Path, preset: str = "default", seed: int = 0,
+                       workers: int | None = None, only: tuple[int, ...] | None = None
+                       ) -> Iterator[tuple[int, list[dict]]]:
+    """Write the bags of every campaign of the twin (or of the campaign indices `only`) under
+    `root`, in worker processes; yields (campaign index, what each of its runs wrote) as each
+    campaign is done."""
+    from vinebench.synth.recorder import write_campaign
+
+    _check(dataset)
+    p = get_preset(preset)
+    todo = [c.index for c in campaigns(dataset, seed)
+            if any(p.records(s, c.index) for s in SENSORS[dataset])
+            and (only is None or c.index in only)]
+    n = min(_workers(workers), len(todo))
+    if n <= 1:
+        for i in todo:
+            yield i, [asdict(r) for r in write_campaign(dataset, i, preset, seed, str(root), 0)]
+        return
+    # Each worker uses one Embree thread; campaigns are independent tasks.
+    with ProcessPoolExecutor(n, mp_context=_mp_context()) as pool:
+        futures = {pool.submit(write_campaign, dataset, i, preset, seed, str(root), 1): i
+                   for i in todo}
+        for fut in as_completed(futures):
+            yield futures[fut], [asdict(r) for r in fut.result()]
+
+
+def write_bags(dataset: str, root: Path, preset: str = "default", seed: int = 0,
+               workers: int | None = None, quiet: bool = False,
+               only: tuple[int, ...] | None = None) -> list[dict]:
+    """Write the twin's bags under `root` (no ingest); returns what each run wrote."""
+    n = len(only) if only is not None else len(campaigns(dataset, seed))
+    out: list[dict] = []
+    with progress_bar(n, f"simulating {dataset} ({preset})", quiet, unit="campaign") as adv:
+        for _, written in simulate_campaigns(dataset, root, preset, seed, workers, only):
+            out += written
+            adv(1)
+    return sorted(out, key=lambda r: r["bag"])
+
+
+def _mapping_for(root: Path, written: list[dict]):
+    """A name mapping for the bags whose path the ingest would read differently from what was
+    simulated (only when the user's own folder names say run1 or a date, say); usually empty."""
+    from vinebench.data.naming import Mapping, complete, parse_path
+
+    entries = []
+    for r in written:
+        path = root / r["bag"]
+        names = complete(parse_path(path), r["dataset"], None, str(path))
+        want = {"campaign": r["campaign"], "date": r["campaign"], "section": r["section"],
+                "run": r["run"]}
+        got = {k: getattr(names, k) for k in want}
+        if r["dataset"] == "blt" and got["run"] is None:
+            got["run"] = "run1"  # numbered by the ingest: one recording per campaign
+        if got != want:
+            entries.append((str(Path(r["bag"]).as_posix()), want))
+    return Mapping(None, tuple(entries))
+
+
+def ingest_bags(dataset: str, bag_root: Path, store_root: Path, written: list[dict], p: Preset,
+                quiet: bool = False) -> list[dict]:
+    """Ingest the twin's bags with the real ingest, one pass per sensor."""
+    from vinebench.data.ingest import ingest
+
+    mapping = _mapping_for(bag_root, written)
+    reports = []
+    for sensor in SENSORS[dataset]:
+        bags = sorted({r["bag"] for r in written if r["frames"].get(sensor)})
+        if not bags:
+            continue
+        paths = [bag_root / b for b in bags]
+        rep = ingest(paths, dataset, sensor, store_root, step=p.step[sensor], mapping=mapping,
+                     max_gap=p.max_gap, quiet=quiet, synthetic=True)
+        reports.append(rep.to_dict())
+    return reports
+
+
+def _stamp_source(store_root: Path, source: dict) -> None:
+    """Record what generated the store in its store.json (the fingerprint covers the scans and
+    index only, so it is unchanged)."""
+    from vinebench.atomic import atomic_write_text
+
+    meta_path = store_root / STORE_FILE
+    meta = json.loads(meta_path.read_text())
+    meta["source"] = {**source, "ingest": meta.get("source", {})}
+    meta["synthetic"] = True
+    atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
+
+
+def source_info(dataset: str, preset: str, seed: int) -> dict:
+    p = get_preset(preset)
+    config = {k: v for k, v in asdict(p).items() if k != "description"}
+    return {"kind": "synthetic twin", "generator": GENERATOR, "version": GENERATOR_VERSION,
+            "dataset": dataset, "preset": preset, "seed": int(seed),
+            "preset_config": json.loads(json.dumps(config)),
+            "step_m": {s: p.step[s] for s in SENSORS[dataset]},
+            "resolution": p.resolution, "frames": p.frames}
+
+
+def build(dataset: str, out: Path, preset: str = "default", seed: int = 0, *,
+          workers: int | None = None, quiet: bool = False, keep_bags: bool = True,
+          only: tuple[int, ...] | None = None) -> dict:
+    """Write bags under out/bags and ingest them into out/store (out must be new or empty).
+
+    Campaigns are simulated in worker processes; each finished campaign is ingested here while
+    the others are still simulated (and its bags deleted at once unless `keep_bags`). Not atomic
+    by itself: `generate` and `default_store` build into a temporary folder and rename it.
+    """
+    _check(dataset)
+    p = get_preset(preset)
+    out = Path(out)
+    t0 = time.perf_counter()
+    bag_root = out / "bags"
+    written: list[dict] = []
+    reports: list[dict] = []
+    ingest_s = 0.0
+    n = len(only) if only is not None else len(campaigns(dataset, seed))
+    with progress_bar(n, f"simulating and ingesting {dataset} ({preset})", quiet,
+                      unit="campaign") as adv:
+        for _, batch in simulate_campaigns(dataset, bag_root, preset, seed, workers, only):
+            t1 = time.perf_counter()
+            reports += ingest_bags(dataset, bag_root, out / "store", batch, p, quiet=True)
+            ingest_s += time.perf_counter() - t1
+            written += batch
+            if not keep_bags:
+                for r in batch:
+                    target = bag_root / r["bag"]
+                    if target.is_dir():
+                        shutil.rmtree(target, ignore_errors=True)
+                    else:
+                        target.unlink(missing_ok=True)
+            adv(1)
+    if not written:
+        raise DataError(f"preset {preset!r} records no campaign of {dataset}")
+    written.sort(key=lambda r: r["bag"])
+    total = time.perf_counter() - t0
+    info = {**source_info(dataset, preset, seed), "runs": len(written),
+            "campaigns": None if only is None else sorted(only),
+            "frames_written": {s: sum(r["frames"].get(s, 0) for r in written)
+                               for s in SENSORS[dataset]},
+            "seconds": round(total, 2), "ingest_s": round(ingest_s, 2),
+            "bags_kept": bool(keep_bags)}
+    _stamp_source(out / "store", info)
+    (out / "synth.json").write_text(json.dumps({**info, "written": written, "ingest": reports},
+                                               indent=2) + "\n")
+    if not keep_bags:
+        shutil.rmtree(bag_root, ignore_errors=True)
+    return info
+
+
+def generate(dataset: str, out: Path | str, preset: str = "default", seed: int = 0, *,
+             workers: int | None = None, quiet: bool = False, keep_bags: bool = True,
+             only: tuple[int, ...] | None = None) -> DatasetStore:
+    """`vinebench data synth`: the twin's bags and store under `out`, all or nothing (`only`:
+    just these campaign indices, for tests)."""
+    _check(dataset)
+    get_preset(preset)
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise VinebenchError(f"--out {out} exists and is not empty: pass a new folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.synth-", dir=out.parent))
+    try:
+        build(dataset, tmp, preset, seed, workers=workers, quiet=quiet, keep_bags=keep_bags,
+              only=only)
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return DatasetStore.open(out / "store")
+
+
+def cache_key(dataset: str, preset: str, seed: int) -> str:
+    return f"{dataset}-{preset}-v{GENERATOR_VERSION}-seed{int(seed)}"
+
+
+@contextmanager
+def _locked(path: Path):
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _valid(target: Path, dataset: str, preset: str, seed: int) -> bool:
+    try:
+        meta = json.loads((target / STORE_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    src = meta.get("source") or {}
+    want = source_info(dataset, preset, seed)
+    return (meta.get("dataset") == dataset and src.get("generator") == GENERATOR
+            and src.get("version") == GENERATOR_VERSION and src.get("preset") == preset
+            and src.get("seed") == int(seed) and src.get("preset_config") == want["preset_config"])
+
+
+def default_store(dataset: str, preset: str = "default", seed: int = 0) -> DatasetStore:
+    """The synthetic twin of `dataset` at `preset`, built once into the cache and reused."""
+    _check(dataset)
+    get_preset(preset)
+    base = cache_dir() / "synth"
+    key = cache_key(dataset, preset, seed)
+    target = base / key
+    if _valid(target, dataset, preset, seed):
+        return DatasetStore.open(target)
+    with _locked(base / f".{key}.lock"):
+        if _valid(target, dataset, preset, seed):  # a concurrent builder finished meanwhile
+            return DatasetStore.open(target)
+        for stale in base.glob(f".{key}.build-*"):   # an interrupted build's leftovers
+            shutil.rmtree(stale, ignore_errors=True)
+        if target.exists():                          # not a complete twin of this key
+            shutil.rmtree(target)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.build-", dir=base))
+        try:
+            import sys
+
+            quiet = not sys.stderr.isatty()
+            if not quiet:
+                print(f"vinebench: building the synthetic {dataset} twin (preset {preset}, seed "
+                      f"{seed}) into {target}; this happens once", file=sys.stderr)
+            build(dataset, tmp, preset, seed, quiet=quiet, keep_bags=False)
+            (tmp / "synth.json").replace(tmp / "store" / "synth.json")
+            os.replace(tmp / "store", target)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return DatasetStore.open(target)

@@ -1,0 +1,91 @@
+"""What grows, by date: vine canopy, shoots, fruit, leaf removal and grass through the season.
+
+Each quantity is interpolated over day-of-year keyframes, so two campaigns in one month (the two
+June and two July campaigns of TEMPO-VINE) differ too. The curves follow the paper's description
+of the sites: bare pruned vines in winter, bud burst in April, growth in May, peak canopy in
+June-July, leaf removal in the fruit zone before the September harvest, senescence in October;
+grass tall in May (it hides the low-mounted Livox) and mown in June.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass
+
+import numpy as np
+
+# (day of year, value) keyframes per site and quantity.
+_CURVES: dict[str, dict[str, tuple[tuple[int, float], ...]]] = {
+    "aglie": {
+        # leaf area as a share of the peak canopy
+        "canopy": ((1, 0.0), (95, 0.0), (110, 0.06), (135, 0.38), (155, 0.72), (176, 0.95),
+                   (200, 1.0), (225, 1.0), (245, 0.92), (262, 0.78), (290, 0.45), (320, 0.1)),
+        # shoot length above the cordon (m)
+        "shoots": ((1, 0.0), (98, 0.0), (110, 0.12), (135, 0.55), (155, 0.85), (170, 1.05),
+                   (365, 1.05)),
+        # share of fruit-zone leaves removed (leaf stripping before harvest)
+        "leaf_removal": ((1, 0.0), (225, 0.0), (245, 0.5), (258, 0.85), (275, 0.85), (290, 0.3),
+                         (365, 0.0)),
+        # grape cluster size (m); zero after harvest
+        "grapes": ((1, 0.0), (165, 0.0), (185, 0.05), (215, 0.1), (250, 0.14), (268, 0.14),
+                   (270, 0.0), (365, 0.0)),
+        # grass height (m) and ground cover (0..1)
+        "grass": ((1, 0.06), (50, 0.06), (80, 0.1), (108, 0.24), (128, 0.5), (140, 0.58),
+                  (150, 0.5), (160, 0.14), (176, 0.16), (192, 0.2), (205, 0.14), (212, 0.1),
+                  (240, 0.1), (262, 0.16), (290, 0.12), (365, 0.08)),
+        "grass_cover": ((1, 0.5), (80, 0.6), (120, 0.95), (150, 0.95), (200, 0.75),
+                        (240, 0.55), (290, 0.6), (365, 0.5)),
+        # pruning debris (cut canes on the ground), 0..1
+        "debris": ((1, 1.0), (70, 1.0), (95, 0.3), (110, 0.0), (365, 0.0)),
+        # leaf colour: reflectivity factor (senescent leaves are brighter in the NIR)
+        "leaf_tone": ((1, 1.0), (250, 1.0), (290, 1.2), (365, 1.2)),
+    },
+    "ktima": {
+        "canopy": ((1, 0.0), (85, 0.0), (100, 0.08), (125, 0.45), (145, 0.8), (165, 0.97),
+                   (200, 1.0), (225, 0.95), (250, 0.7), (290, 0.4), (330, 0.05)),
+        "shoots": ((1, 0.0), (88, 0.0), (100, 0.15), (125, 0.6), (145, 0.95), (365, 0.95)),
+        "leaf_removal": ((1, 0.0), (205, 0.0), (220, 0.6), (240, 0.7), (260, 0.5), (365, 0.0)),
+        "grapes": ((1, 0.0), (155, 0.0), (175, 0.06), (205, 0.12), (228, 0.14), (232, 0.0),
+                   (365, 0.0)),
+        "grass": ((1, 0.05), (80, 0.1), (110, 0.22), (130, 0.28), (140, 0.08), (200, 0.05),
+                  (250, 0.06), (365, 0.05)),
+        "grass_cover": ((1, 0.25), (90, 0.45), (130, 0.6), (140, 0.3), (220, 0.15), (365, 0.2)),
+        "debris": ((1, 1.0), (60, 1.0), (90, 0.0), (365, 0.0)),
+        "leaf_tone": ((1, 1.0), (240, 1.0), (290, 1.2), (365, 1.2)),
+    },
+}
+
+
+@dataclass(frozen=True)
+class Phenology:
+    """The look of a site's vegetation on one date."""
+
+    date: str
+    canopy: float
+    shoots: float
+    leaf_removal: float
+    grapes: float
+    grass: float
+    grass_cover: float
+    debris: float
+    leaf_tone: float
+
+    @property
+    def month(self) -> int:
+        return int(self.date[5:7])
+
+
+def day_of_year(date: str) -> int:
+    return dt.date.fromisoformat(date).timetuple().tm_yday
+
+
+def phenology(site: str, date: str) -> Phenology:
+    """The vegetation state of `site` ("aglie" or "ktima") on an ISO `date`."""
+    curves = _CURVES[site]
+    doy = day_of_year(date)
+    values = {}
+    for name, keys in curves.items():
+        days = np.array([k[0] for k in keys], float)
+        vals = np.array([k[1] for k in keys], float)
+        values[name] = float(np.interp(doy, days, vals))
+    return Phenology(date=date, **values)
