@@ -101,6 +101,14 @@ class Lidar:
 VLP16_ELEVATIONS = np.array([-15, 1, -13, 3, -11, 5, -9, 7, -7, 9, -5, 11, -3, 13, -1, 15], float)
 
 
+def _fixed_pattern(az: np.ndarray, el: np.ndarray, dt: np.ndarray, ring: np.ndarray) -> Pattern:
+    """A read-only Pattern of unit ray directions from azimuths and elevations (radians)."""
+    d = np.c_[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+    for a in (d, dt, ring):
+        a.flags.writeable = False
+    return Pattern(d, dt, ring)
+
+
 @lru_cache(maxsize=4)
 def _vlp16_base(n: int, period: float) -> Pattern:
     """The VLP-16 pattern of a frame starting at azimuth 0 (read-only, shared)."""
@@ -109,11 +117,8 @@ def _vlp16_base(n: int, period: float) -> Pattern:
     dt = firing * (period / n) + laser * 2.304e-6
     az = -(2 * np.pi * dt / period)  # clockwise seen from above
     el = np.deg2rad(VLP16_ELEVATIONS[laser])
-    d = np.c_[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
     ring = np.argsort(np.argsort(VLP16_ELEVATIONS))[laser].astype(np.uint16)
-    for a in (d, dt, ring):
-        a.flags.writeable = False
-    return Pattern(d, dt, ring)
+    return _fixed_pattern(az, el, dt, ring)
 
 
 @dataclass(frozen=True)
@@ -193,12 +198,7 @@ def _os1_base(w: int, period: float) -> Pattern:
     enc = 2 * np.pi * col / w
     az = np.pi - enc - np.deg2rad(OS1_16_AZIMUTHS[beam])
     el = np.deg2rad(OS1_16_ALTITUDES[beam])
-    d = np.c_[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
-    dt = col * (period / w)
-    ring = beam.astype(np.uint16)
-    for a in (d, dt, ring):
-        a.flags.writeable = False
-    return Pattern(d, dt, ring)
+    return _fixed_pattern(az, el, col * (period / w), beam.astype(np.uint16))
 
 
 @dataclass(frozen=True)
