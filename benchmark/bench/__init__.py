@@ -5,4 +5,6 @@ MODULES = (
     "vinebench.bench.embed",
     "vinebench.bench.synth",
     "vinebench.bench.ingest",
+    "vinebench.bench.latency",
+    "vinebench.bench.engine",
 )

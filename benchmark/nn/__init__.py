@@ -9,11 +9,12 @@ offset order, so checkpoints of MinkowskiEngine networks load. Runs wherever PyT
 
 from vinebench.nn.coords import CoordinateManager, CoordinateSet, KernelMap, kernel_offsets
 from vinebench.nn.modules import (BatchNorm, Convolution, ConvolutionTranspose, GeM, GELU,
-                                  GlobalAvgPool, GlobalMaxPool, LayerNorm, ReLU, kaiming_normal_)
+                                  GlobalAvgPool, GlobalMaxPool, LayerNorm, ReLU, add,
+                                  kaiming_normal_)
 from vinebench.nn.tensor import SparseTensor, cat
 
 __all__ = [
     "BatchNorm", "Convolution", "ConvolutionTranspose", "CoordinateManager", "CoordinateSet", "GELU",
-    "GeM", "GlobalAvgPool", "GlobalMaxPool", "KernelMap", "LayerNorm", "ReLU", "SparseTensor", "cat",
-    "kaiming_normal_", "kernel_offsets",
+    "GeM", "GlobalAvgPool", "GlobalMaxPool", "KernelMap", "LayerNorm", "ReLU", "SparseTensor", "add",
+    "cat", "kaiming_normal_", "kernel_offsets",
 ]
