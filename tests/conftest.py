@@ -19,6 +19,18 @@ def isolated_cache(tmp_path_factory, monkeypatch) -> Path:
     return cache
 
 
+@pytest.fixture(scope="module")
+def torch_one_thread():
+    """One torch thread: the results do not depend on it, and a busy second core cannot stall
+    every parallel region of small problems."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def scan_rows(campaign: str, run: str, xy: np.ndarray, sensor: str = "livox") -> pd.DataFrame:
     return pd.DataFrame({
         "scan_id": [f"{campaign}_{run}_{sensor}_{i}" for i in range(len(xy))],

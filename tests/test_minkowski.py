@@ -18,14 +18,7 @@ from vinebench.registry import build_method, method_entry
 EXACT = {"minkunext": 43_477_473, "minkunext_vine": 27_855_841}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: the results do not depend on it, and a busy second core cannot stall
-    every parallel region of these small problems."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")

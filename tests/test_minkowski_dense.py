@@ -18,14 +18,7 @@ from vinebench.nn import BatchNorm, Convolution, ConvolutionTranspose, SparseTen
 LO, SIZE = -16, 32  # grid [-16, 16): LO is a multiple of the deepest stride (16)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: the results do not depend on it, and a busy second core cannot stall
-    every parallel region of these small problems."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def voxels(batch: int, density: float, seed: int) -> torch.Tensor:

@@ -19,14 +19,7 @@ from vinebench.nn.functional import SparseConvolutionFunction, global_avg, globa
 LO, SIZE = -8, 16  # grid [-8, 8): LO is a multiple of 4, so strided voxels land on dense indices
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: the results do not depend on it, and a busy second core cannot stall
-    every parallel region of these small problems."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def random_voxels(batch: int, density: float, seed: int, stride: int = 1) -> torch.Tensor:
