@@ -55,12 +55,12 @@ def pair_metrics(label: str, ranked: np.ndarray, matches: Sequence[np.ndarray],
     if evaluated == 0:
         return PairMetrics(label, n_database, 0, skipped)
     k = ranked.shape[1]
-    first_hit = np.full(len(matches), np.inf)
-    for i in np.flatnonzero(has_match):
-        hits = np.flatnonzero(np.isin(ranked[i], matches[i]))
-        if len(hits):
-            first_hit[i] = hits[0]
-    first_hit = first_hit[has_match]
+    # One membership test for all queries: (query, database index) pairs packed into one key.
+    rows = np.flatnonzero(has_match)
+    width = int(max(n_database, ranked.max(initial=-1) + 1))
+    true_keys = np.concatenate([i * width + np.asarray(matches[i], np.int64) for i in rows])
+    hits = np.isin(rows[:, None] * width + ranked[rows], true_keys)
+    first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), np.inf)
     ns = np.arange(1, MAX_N + 1)
     recall = [(first_hit < n).mean() * 100.0 for n in ns]
     top = min(one_percent(n_database), k)
