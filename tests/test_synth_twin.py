@@ -17,7 +17,7 @@ import pytest
 from vinebench.data.store import DatasetStore
 from vinebench.errors import VinebenchError
 
-TEMPO_ONLY = (0, 5)   # February and the last June: both sensors record both
+TEMPO_ONLY = (0, 5)   # February and the last June
 BLT_ONLY = (0, 7)
 
 
@@ -115,6 +115,35 @@ def test_tempo_bags_have_the_real_layout(tempo_twin):
     status = np.array([f.status.status for f in fixes])
     assert (status == 2).mean() > 0.7 and set(status) <= {-1, 0, 1, 2}
     assert all(f.position_covariance_type == 2 for f in fixes)
+
+
+def test_presets_set_each_sensors_resolution(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from rosbags.rosbag2 import Reader
+
+    from vinebench.data import livox
+    from vinebench.synth import build, presets
+
+    assert build.source_info("tempo-vine", "default", 0)["resolution"] == {
+        "livox": "full", "velodyne": "low"}
+    mixed = replace(presets.PRESETS["tiny"], name="mixed", sensor_resolution={"livox": "full"})
+    monkeypatch.setitem(presets.PRESETS, "mixed", mixed)
+    out = tmp_path / "mixed"
+    store = build.generate("tempo-vine", out, "mixed", 0, quiet=True, workers=1, only=(2,))
+    assert set(store.table["sensor"]) == {"livox", "velodyne"}
+    assert store.meta["source"]["resolution"] == {"livox": "full", "velodyne": "low"}
+    bag = next(p.parent for p in (out / "bags").rglob("metadata.yaml"))
+    widths, livox_points = set(), set()
+    with Reader(bag) as reader:
+        ts = livox.typestore(False)
+        for conn, _, raw in reader.messages():
+            if conn.topic == "/velodyne/velodyne_points":
+                widths.add(ts.deserialize_cdr(raw, conn.msgtype).width)
+            elif conn.topic == "/livox/lidar":
+                livox_points.add(int(livox.decode_cdr(raw).point_num))
+    assert livox_points == {20_000}                       # the Livox at full resolution
+    assert widths and max(widths) <= 16 * 900             # the VLP-16's 0.4-degree mode
 
 
 def test_blt_twin_ros1_bags_and_store(blt_twin):

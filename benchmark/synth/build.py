@@ -69,10 +69,8 @@ def simulate_campaigns(dataset: str, root: Path, preset: str = "default", seed: 
     from vinebench.synth.recorder import write_campaign
 
     _check(dataset)
-    p = get_preset(preset)
-    todo = [c.index for c in campaigns(dataset, seed)
-            if any(p.records(s, c.index) for s in SENSORS[dataset])
-            and (only is None or c.index in only)]
+    get_preset(preset)
+    todo = [c.index for c in campaigns(dataset, seed) if only is None or c.index in only]
     n = min(_workers(workers), len(todo))
     if n <= 1:
         for i in todo:
@@ -155,7 +153,7 @@ def source_info(dataset: str, preset: str, seed: int) -> dict:
             "dataset": dataset, "preset": preset, "seed": int(seed),
             "preset_config": json.loads(json.dumps(config)),
             "step_m": {s: p.step[s] for s in SENSORS[dataset]},
-            "resolution": p.resolution, "frames": p.frames}
+            "resolution": {s: p.resolution_of(s) for s in SENSORS[dataset]}, "frames": p.frames}
 
 
 def build(dataset: str, out: Path, preset: str = "default", seed: int = 0, *,

@@ -1,15 +1,16 @@
 """Presets: how much of each twin to simulate.
 
-Every preset keeps the sites, the campaigns' dates, the run structure and the sensors; they differ
-in how densely scans are sampled along the runs and, for `tiny` only, the sensors' resolution (real lighter modes: VLP-16 at 0.4 degrees, 5,000
-Livox points a frame, the OS1's 512 columns).
+Every preset keeps the sites, the campaigns' dates, the run structure and every sensor in every
+campaign; they differ in how densely scans are sampled along the runs and in the sensors'
+resolution: `tiny` runs every sensor, and `default` the Velodyne, in the real lighter modes (VLP-16
+at 0.4 degrees, 5,000 Livox points a frame, the OS1's 512 columns).
 
 `full` is the paper's scale: every campaign and sensor, scans kept every 1 m (TEMPO-VINE) and 0.5 m
 (BLT) as the real data is sampled. The smaller presets keep one scan every `step` metres; below
 5 m in `default`, so that in the one-in-one-out and seasonal splits a query's neighbours in the
 training half lie within the 5 m positive radius, as they do in the real data (the
-size of a store is mostly points: about 0.19 MB a Livox scan, 0.36 MB a VLP-16 scan and 0.2 MB an
-OS1-16 scan at full resolution). In every
+size of a store is mostly points: about 0.19 MB a Livox scan, 0.36 MB a VLP-16 scan (0.18 MB at
+0.4 degrees) and 0.2 MB an OS1-16 scan at full resolution). In every
 preset except `continuous` the bags hold only the frames the ingest will keep (the frames nearest
 the distance-sampled GNSS fixes) rather than every 10 Hz frame: the ingest reads them the same
 way, and the simulator does not compute frames that would be thrown away.
@@ -27,32 +28,24 @@ class Preset:
     name: str
     description: str
     step: dict[str, float]                      # ingest sampling distance per sensor (m)
-    resolution: str = "full"                    # "full" or "low"
-    # campaign indices each sensor records (None or absent: all campaigns)
-    sensor_campaigns: dict[str, tuple[int, ...] | None] = field(default_factory=dict)
+    resolution: str = "full"                    # "full" or "low", for every sensor ...
+    sensor_resolution: dict[str, str] = field(default_factory=dict)  # ... unless set here
     frames: str = "sampled"                     # "sampled" or "continuous" (every 10 Hz frame)
     max_gap: float = 2.0                        # ingest's --max-gap (s)
 
-    def campaigns_of(self, sensor: str) -> tuple[int, ...] | None:
-        return self.sensor_campaigns.get(sensor)
-
-    def records(self, sensor: str, campaign: int) -> bool:
-        chosen = self.campaigns_of(sensor)
-        return chosen is None or campaign in chosen
+    def resolution_of(self, sensor: str) -> str:
+        return self.sensor_resolution.get(sensor, self.resolution)
 
 
-# Campaign indices (see campaigns.TEMPO_DATES): 0 Feb, 1 Mar, 2 Apr, 3 May, 4 Jun, 5 Jun (last),
-# 6 Jul, 7 Jul, 8 Aug, 9 Sep, 10 Oct. The seasonal protocols' months:
-SEASONAL = (0, 1, 3, 5, 9)
 PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset("tiny", "tests and CI: every campaign, run and sensor in low-resolution modes, a scan "
                    "every 25 m (Livox), 40 m (Velodyne), 8 m (Ouster)",
            step={"livox": 25.0, "velodyne": 40.0, "ouster": 8.0}, resolution="low"),
-    Preset("default", "the quickstart: every campaign and run at full resolution, a scan every "
-                      "4 m (Livox), 4.5 m (Velodyne, in the five seasonal months Feb, Mar, May, "
-                      "last June, Sep) and 2 m (Ouster)",
-           step={"livox": 4.0, "velodyne": 4.5, "ouster": 2.0},
-           sensor_campaigns={"velodyne": SEASONAL}),
+    Preset("default", "the quickstart: every campaign, run and sensor, the Velodyne in its "
+                      "0.4-degree mode and the others at full resolution, a scan every 4.5 m "
+                      "(TEMPO-VINE) and 2 m (Ouster)",
+           step={"livox": 4.5, "velodyne": 4.5, "ouster": 2.0},
+           sensor_resolution={"velodyne": "low"}),
     Preset("full", "the paper's scale: every campaign, run and sensor at full resolution, a scan "
                    "every 1 m (TEMPO-VINE) and 0.5 m (BLT) as the real data is sampled",
            step={"livox": 1.0, "velodyne": 1.0, "ouster": 0.5}),

@@ -174,9 +174,7 @@ def write_run(w: World, scene: Scene, run: RunSpec, p: Preset, seed: int, root: 
     events: list[tuple[float, int, str, int, float]] = []  # (receive time, order, kind, k, stamp)
     models: dict[str, Lidar] = {}
     for s in sensors:
-        if not p.records(s, run.campaign_index):
-            continue
-        lidar = models[s] = sensor_model(s, p.resolution)
+        lidar = models[s] = sensor_model(s, p.resolution_of(s))
         offset = LIVOX_OFFSET if s == "livox" else 0.0
         times = frame_times(fixes, traj, lidar, p, run.dataset, offset,
                             np.random.default_rng(base + [SENSOR_IDS[s], 0]))
@@ -224,8 +222,6 @@ def write_campaign(dataset: str, index: int, preset_name: str, seed: int, root: 
     """Write the bags of every run of campaign `index` under `root` (a worker's task)."""
     p = get_preset(preset_name)
     spec = campaigns(dataset, seed)[index]
-    if not any(p.records(s, index) for s in SENSORS[dataset]):
-        return []
     w, scene = campaign_scene(dataset, index, seed, nthreads)
     return [write_run(w, scene, run, p, seed, Path(root)) for run in spec.runs]
 
