@@ -243,11 +243,13 @@ def _factory(meta: MethodMeta):
     return factory
 
 
-MINKUNEXT = MethodEntry(meta=MINKUNEXT_META, factory=_factory(MINKUNEXT_META), defaults=dict(DEFAULTS),
-                        variants=dict(_VARIANTS))
-MINKUNEXT_VINE = MethodEntry(meta=MINKUNEXT_VINE_META, factory=_factory(MINKUNEXT_VINE_META),
-                             defaults=dict(DEFAULTS), variants=dict(_VARIANTS))
-MINKLOC3DV2 = MethodEntry(meta=MINKLOC3DV2_META, factory=_factory(MINKLOC3DV2_META),
-                          defaults=dict(DEFAULTS), variants=dict(_VARIANTS))
+def _entry(meta: MethodMeta) -> MethodEntry:
+    return MethodEntry(meta=meta, factory=_factory(meta), defaults=dict(DEFAULTS),
+                       variants=dict(_VARIANTS))
+
+
+MINKUNEXT = _entry(MINKUNEXT_META)
+MINKUNEXT_VINE = _entry(MINKUNEXT_VINE_META)
+MINKLOC3DV2 = _entry(MINKLOC3DV2_META)
 
 ENTRIES = {"minkunext": MINKUNEXT, "minkunext_vine": MINKUNEXT_VINE, "minkloc3dv2": MINKLOC3DV2}

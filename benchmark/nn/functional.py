@@ -32,26 +32,25 @@ def _forward(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Te
         if kmap.transposed_:  # every output row receives exactly one product
             return y.new_empty((kmap.n_out, y.shape[1])).index_copy_(0, kmap.out_index, y)
         return y.new_zeros((kmap.n_out, y.shape[1])).index_add_(0, kmap.out_index, y)
+    return _gather_mm_scatter(x, weight, kmap, kmap.in_index, kmap.out_index, kmap.n_out)
+
+
+def _gather_mm_scatter(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap,
+                       gather: torch.Tensor, scatter: torch.Tensor, rows: int) -> torch.Tensor:
+    """Sum over the map's offsets k of x[gather] @ W[k] added onto rows scatter, in offset order;
+    the identity offset is one dense product."""
     if kmap.identity is not None:
         out = x.mm(weight[kmap.identity])
     else:
-        out = x.new_zeros((kmap.n_out, weight.shape[2]))
-    in_index, out_index = kmap.in_index, kmap.out_index
+        out = x.new_zeros((rows, weight.shape[2]))
     for k, s, e in kmap.segments:
-        out.index_add_(0, out_index[s:e], x.index_select(0, in_index[s:e]).mm(weight[k]))
+        out.index_add_(0, scatter[s:e], x.index_select(0, gather[s:e]).mm(weight[k]))
     return out
 
 
 def _backward_input(grad: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
-    wt = weight.transpose(1, 2)
-    if kmap.identity is not None:
-        gx = grad.mm(wt[kmap.identity])
-    else:
-        gx = grad.new_zeros((kmap.n_in, weight.shape[1]))
-    in_index, out_index = kmap.in_index, kmap.out_index
-    for k, s, e in kmap.segments:
-        gx.index_add_(0, in_index[s:e], grad.index_select(0, out_index[s:e]).mm(wt[k]))
-    return gx
+    return _gather_mm_scatter(grad, weight.transpose(1, 2), kmap, kmap.out_index, kmap.in_index,
+                              kmap.n_in)
 
 
 def _backward_weight(x: torch.Tensor, grad: torch.Tensor, weight: torch.Tensor,
