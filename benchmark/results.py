@@ -17,6 +17,9 @@ from vinebench.errors import RecordError
 
 SCHEMA_VERSION = 1
 N_RECALL = 25
+# What `--overwrite` does with an existing record: keep it, recompute it, or reuse it when its
+# inputs are the same.
+OVERWRITE_MODES = ("never", "always", "missing")
 
 _REQUIRED: dict[str, type | tuple[type, ...]] = {
     "schema_version": int,

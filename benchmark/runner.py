@@ -11,6 +11,7 @@ from typing import Literal
 import numpy as np
 
 from vinebench import results
+from vinebench.results import OVERWRITE_MODES
 from vinebench.cache import DescriptorCache
 from vinebench.data.clouds import clean_cloud
 from vinebench.data.store import DatasetStore
@@ -25,7 +26,6 @@ from vinebench.provenance import provenance
 from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
 
 Overwrite = Literal["never", "always", "missing"]
-OVERWRITE_MODES = ("never", "always", "missing")
 EMBED_BATCH = 32
 
 

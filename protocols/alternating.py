@@ -9,13 +9,15 @@ training half, with B's test half as queries.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from vinebench.protocols.base import EvalPair, Protocol, Split
 from vinebench.protocols.selection import alternate_halves, campaign_rows
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -5,13 +5,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 import json
 from dataclasses import asdict, dataclass
-from typing import ClassVar
+from typing import ClassVar, TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from vinebench.errors import DataError, VinebenchError
 from vinebench.hashing import config_hash
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 POSITIVE_RADIUS = 5.0
 TUPLE_RADII = {"tempo-vine": (7.0, 15.0), "blt": (5.0, 12.0)}

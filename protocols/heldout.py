@@ -5,14 +5,16 @@ February can be tested on the run2 of any campaign."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from vinebench.errors import DataError
 from vinebench.protocols.base import EvalPair, Protocol, Split
 from vinebench.protocols.selection import campaign_rows
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True, kw_only=True)

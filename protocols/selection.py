@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from vinebench.errors import DataError
 from vinebench.protocols.base import runs_of
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 MONTH_NAMES = ("january", "february", "march", "april", "may", "june", "july", "august",
                "september", "october", "november", "december")

@@ -9,13 +9,15 @@ centre; circles of radius r are an option.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import ClassVar, Literal, TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from vinebench.errors import DataError
 from vinebench.protocols.base import EvalPair, Protocol, Split, runs_of
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -55,6 +55,23 @@ def test_listing_imports_no_torch():
     assert not torch_loaded and n >= 3
 
 
+HEAVY = ("pandas", "scipy", "sklearn", "torch", "open3d")
+
+
+@pytest.mark.parametrize("argv", [["list", "methods"], ["list", "protocols"], ["--help"],
+                                  ["--version"]])
+def test_the_command_line_answers_cheap_commands_without_heavy_imports(argv):
+    # The console script's own path: parse, run, exit, then report what got imported.
+    code = ("import json, sys\n"
+            "from vinebench.cli import main\n"
+            "try:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+            f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)), file=sys.stderr)")
+    done = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip(), "the command printed nothing"
+    assert json.loads(done.stderr.strip().splitlines()[-1]) == []
+
+
 def test_list_json_has_the_documented_fields(capsys):
     from vinebench.cli import main
 

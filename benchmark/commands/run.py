@@ -18,7 +18,7 @@ def add_data_options(p, many: bool = False) -> None:
 
 
 def register(sub) -> None:
-    from vinebench.runner import OVERWRITE_MODES
+    from vinebench.results import OVERWRITE_MODES
 
     p = sub.add_parser("run", help="run one method on one protocol and keep the result record")
     p.add_argument("--method", required=True, help="method name, or name+variant (see `vinebench list methods`)")

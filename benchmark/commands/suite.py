@@ -7,7 +7,7 @@ from pathlib import Path
 
 def register(sub) -> None:
     from vinebench.commands.run import add_data_options
-    from vinebench.runner import OVERWRITE_MODES
+    from vinebench.results import OVERWRITE_MODES
 
     parser = sub.add_parser("suite", help="run the grids that regenerate the paper's tables")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
