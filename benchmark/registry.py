@@ -7,23 +7,12 @@ Third-party packages add entries through the entry-point groups `vinebench.metho
 
 from __future__ import annotations
 
-import difflib
 import importlib
-from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any
 
-from vinebench.errors import UnknownNameError, VinebenchError
-
-
-def closest(name: str, known: Iterable[str], n: int = 3) -> str:
-    """The known names closest to `name`, as text for an error message ('' when none is close)."""
-    known = list(known)
-    matches = difflib.get_close_matches(name, known, n=n, cutoff=0.5)
-    if not matches:
-        matches = [k for k in known if name.lower() in k.lower() or k.lower() in name.lower()][:n]
-    return ", ".join(repr(m) for m in matches)
+from vinebench.errors import UnknownNameError, VinebenchError, unknown_name
 
 
 @dataclass(frozen=True)
@@ -68,10 +57,8 @@ class Registry:
         entries = self._all()
         if name in entries:
             return name
-        hint = closest(name, entries)
-        raise UnknownNameError(
-            f"unknown {self.kind} {name!r}" + (f"; did you mean {hint}?" if hint else "")
-            + f" (`vinebench list {self.kind}s` shows them all)")
+        raise unknown_name(f"unknown {self.kind} {name!r}", name, entries,
+                           f"`vinebench list {self.kind}s` shows them all")
 
     def load(self, name: str, expected: type | None = None) -> Any:
         """The object the name points at, imported on first use (checked to be an `expected`)."""

@@ -11,19 +11,19 @@ from typing import Literal
 import numpy as np
 
 from vinebench import results
-from vinebench.results import OVERWRITE_MODES
 from vinebench.cache import DescriptorCache
 from vinebench.data.clouds import clean_cloud
 from vinebench.data.store import DatasetStore
 from vinebench.errors import RecordError, VinebenchError
-from vinebench.eval.groundtruth import true_matches
-from vinebench.eval.metrics import PairMetrics, needed_k, pair_metrics, summarise
+from vinebench.eval.evaluate import Descriptors, Evaluation, Ranker, evaluate, needed_rows
 from vinebench.eval.ranking import rank
 from vinebench.hashing import config_hash
+from vinebench.methods.base import Learned, Method, MethodEntry, Reranking, device_of
 from vinebench.progress import progress_bar
-from vinebench.protocols.describe import leakage
+from vinebench.protocols.base import Protocol
 from vinebench.provenance import provenance
 from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
+from vinebench.results import OVERWRITE_MODES
 
 Overwrite = Literal["never", "always", "missing"]
 EMBED_BATCH = 32
@@ -62,102 +62,150 @@ def open_data(data: Path | None, dataset: str, preset: str = "default") -> Datas
 
 
 def run(opts: RunOptions) -> RunOutcome:
-    if opts.overwrite not in OVERWRITE_MODES:
-        raise VinebenchError(f"--overwrite {opts.overwrite!r}: use one of {', '.join(OVERWRITE_MODES)}")
+    """Resolve the names, open the data, split it, embed the scans, evaluate, record, save."""
     started = time.perf_counter()
-    name, variant = parse_method_spec(opts.method)
-    entry = method_entry(name)
-    protocol = get_protocol(opts.protocol)
-    overrides = _device_override(entry, opts.device)
-    config = entry.config_for(variant, **overrides)
-    store = open_data(opts.data, protocol.dataset, opts.preset)
-    if store.dataset != protocol.dataset:
-        raise VinebenchError(f"protocol {protocol.name!r} is for dataset {protocol.dataset!r}, but "
-                             f"{store.root} holds {store.dataset!r}: pick a {store.dataset} protocol")
-    path = results.record_path(opts.out, store.dataset, protocol.name, opts.method)
+    cell = resolve(opts)
+    store = open_data(opts.data, cell.protocol.dataset, opts.preset)
+    _check_dataset(cell.protocol, store)
+    path = results.record_path(opts.out, store.dataset, cell.protocol.name, opts.method)
     existing = _existing(path, opts.overwrite)
     if existing is not None and opts.overwrite == "never":
         return RunOutcome(path, existing, reused=True)
-
-    _seed_everything(opts.seed)
-    method = entry.factory(config)
-    if opts.weights is not None:
-        if not hasattr(method, "load_weights"):
-            raise VinebenchError(f"method {name!r} is {entry.meta.kind} and takes no --weights")
-        method.load_weights(Path(opts.weights))
-    weights_hash = getattr(method, "weights_hash", None) or "none"
-    method_info = {
-        "name": name, "variant": variant, "spec": opts.method, "family": entry.meta.family,
-        "kind": entry.meta.kind, "dim": int(method.meta.dim), "similarity": method.meta.similarity,
-        "params": entry.meta.params, "config": config, "config_hash": config_hash(config),
-        "weights_hash": weights_hash,
-    }
-    protocol_info = {"name": protocol.name, "kind": protocol.kind, "hash": protocol.hash(),
-                     "config": protocol.config()}
-    dataset_info = {"name": store.dataset, "fingerprint": store.fingerprint,
-                    "synthetic": store.synthetic, "store": str(store.root), "source": store.meta.get("source", {})}
+    method = build(cell, opts)
+    inputs = record_inputs(cell, method, store)
     if existing is not None:
-        diffs = results.same_inputs(existing, method_info, protocol_info, dataset_info)
-        if not diffs:
-            return RunOutcome(path, existing, reused=True)
+        _check_reusable(path, existing, inputs)
+        return RunOutcome(path, existing, reused=True)
+    table = cell.protocol.select(store.table)
+    splits = cell.protocol.splits(table)
+    t0 = time.perf_counter()
+    embedded = embed_needed(method, store, table, needed_rows(splits), inputs, opts)
+    embed_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    evaluation = evaluate(table, splits, embedded.descriptors, ranker(method), method.meta.dim,
+                          method.meta.nested_dims, opts.quiet)
+    timings = {"embed_s": embed_s, "eval_s": time.perf_counter() - t0,
+               "total_s": time.perf_counter() - started, **embedded.counts()}
+    record = make_record(inputs, evaluation, embedded.dropped, timings,
+                         provenance(device_of(method), opts.seed))
+    results.save(path, record)
+    return RunOutcome(path, record, reused=False)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """What a run's names resolve to."""
+
+    name: str
+    variant: str | None
+    spec: str
+    entry: MethodEntry
+    config: dict
+    protocol: Protocol
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """Everything a record's numbers depend on, as the record keeps it."""
+
+    method: dict
+    protocol: dict
+    dataset: dict
+
+    @property
+    def cache_key(self) -> tuple[str, str, str]:
+        return self.method["name"], self.method["config_hash"], self.method["weights_hash"]
+
+
+@dataclass(frozen=True)
+class Embedded:
+    descriptors: Descriptors
+    dropped: int
+    from_cache: int
+
+    def counts(self) -> dict:
+        return {"scans_embedded": int(len(self.descriptors.rows) - self.from_cache),
+                "scans_from_cache": int(self.from_cache)}
+
+
+def resolve(opts: RunOptions) -> Cell:
+    """The method entry, its full config and the protocol a run names (unknown names refused)."""
+    if opts.overwrite not in OVERWRITE_MODES:
+        raise VinebenchError(f"--overwrite {opts.overwrite!r}: use one of {', '.join(OVERWRITE_MODES)}")
+    name, variant = parse_method_spec(opts.method)
+    entry = method_entry(name)
+    protocol = get_protocol(opts.protocol)
+    config = entry.config_for(variant, **_device_override(entry, opts.device))
+    return Cell(name, variant, opts.method, entry, config, protocol)
+
+
+def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
+    if store.dataset != protocol.dataset:
+        raise VinebenchError(f"protocol {protocol.name!r} is for dataset {protocol.dataset!r}, but "
+                             f"{store.root} holds {store.dataset!r}: pick a {store.dataset} protocol")
+
+
+def build(cell: Cell, opts: RunOptions) -> Method:
+    """The seeded method, with its weights loaded when the run gives them."""
+    _seed_everything(opts.seed)
+    method = cell.entry.factory(cell.config)
+    if opts.weights is not None:
+        if not isinstance(method, Learned):
+            raise VinebenchError(f"method {cell.name!r} is {cell.entry.meta.kind} and takes no --weights")
+        method.load_weights(Path(opts.weights))
+    return method
+
+
+def record_inputs(cell: Cell, method: Method, store: DatasetStore) -> Inputs:
+    weights_hash = (method.weights_hash if isinstance(method, Learned) else None) or "none"
+    meta = cell.entry.meta
+    return Inputs(
+        method={"name": cell.name, "variant": cell.variant, "spec": cell.spec, "family": meta.family,
+                "kind": meta.kind, "dim": int(method.meta.dim), "similarity": method.meta.similarity,
+                "params": meta.params, "config": cell.config, "config_hash": config_hash(cell.config),
+                "weights_hash": weights_hash},
+        protocol={"name": cell.protocol.name, "kind": cell.protocol.kind,
+                  "hash": cell.protocol.hash(), "config": cell.protocol.config()},
+        dataset={"name": store.dataset, "fingerprint": store.fingerprint,
+                 "synthetic": store.synthetic, "store": str(store.root),
+                 "source": store.meta.get("source", {})})
+
+
+def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
+    diffs = results.same_inputs(existing, inputs.method, inputs.protocol, inputs.dataset)
+    if diffs:
         raise RecordError(f"record {path} was made from other inputs ({', '.join(diffs)} differ): "
                           "rerun with --overwrite always to replace it, or pick another --out")
 
-    table = protocol.select(store.table)
-    splits = protocol.splits(table)
-    needed = np.unique(np.concatenate([np.r_[p.database, p.queries] for s in splits for p in s.pairs]))
-    t0 = time.perf_counter()
+
+def embed_needed(method: Method, store: DatasetStore, table, rows: np.ndarray, inputs: Inputs,
+                 opts: RunOptions) -> Embedded:
+    """Descriptors of the table rows some pair uses, through the descriptor cache unless the run
+    turns it off."""
     cache = DescriptorCache() if opts.cache else None
     try:
-        descriptors, dropped, from_cache = embed_rows(method, store, table, needed, cache, opts.quiet,
-                                                      (name, method_info["config_hash"], weights_hash))
+        vectors, dropped, from_cache = embed_rows(method, store, table, rows, cache, opts.quiet,
+                                                  inputs.cache_key)
     finally:
         if cache is not None:
             cache.close()
-    embed_s = time.perf_counter() - t0
-    position = np.full(len(table), -1, dtype=np.int64)
-    position[needed] = np.arange(len(needed))
+    return Embedded(Descriptors(rows, vectors), dropped, from_cache)
 
-    t0 = time.perf_counter()
-    xy = table[["easting", "northing"]].to_numpy(np.float64)
-    n_pairs = sum(len(s.pairs) for s in splits)
-    dims = list(method.meta.nested_dims) or [int(method.meta.dim)]
-    per_dim: dict[int, list[PairMetrics]] = {d: [] for d in dims}
-    split_docs = []
-    with progress_bar(n_pairs, "evaluating", opts.quiet, unit="pair") as advance:
-        for split in splits:
-            split_pairs: list[PairMetrics] = []
-            for pair in split.pairs:
-                matches = true_matches(xy[pair.database], xy[pair.queries], split.positive_radius)
-                k = needed_k(len(pair.database))
-                db_desc = descriptors[position[pair.database]]
-                q_desc = descriptors[position[pair.queries]]
-                for d in dims:
-                    ranked = _rank(method, db_desc[:, :d], q_desc[:, :d], k)
-                    metrics = pair_metrics(pair.label, ranked, matches, len(pair.database))
-                    per_dim[d].append(metrics)
-                    if d == dims[-1]:
-                        split_pairs.append(metrics)
-                advance(1)
-            summary = summarise(split_pairs)
-            split_docs.append({"label": split.label, "train": int(len(split.train)),
-                               "leakage": leakage(table, split),
-                               "positive_radius": split.positive_radius,
-                               "tuple_radii": list(split.tuple_radii), **vars(summary),
-                               "pairs": [p.to_dict() for p in split_pairs]})
-    eval_s = time.perf_counter() - t0
-    full = summarise(per_dim[dims[-1]])
-    prefixes = {}
-    if method.meta.nested_dims:
-        for d in dims:
-            s = summarise(per_dim[d])
-            prefixes[str(d)] = {"recall_at": s.recall_at, "recall_at_1pct": s.recall_at_1pct,
-                                "mrr": s.mrr}
-    record = {
+
+def ranker(method: Method) -> Ranker:
+    if isinstance(method, Reranking):
+        return method.rank
+    return lambda database, queries, k: rank(database, queries, method.meta.similarity, k)
+
+
+def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: dict,
+                prov: dict) -> dict:
+    full = evaluation.summary
+    return {
         "schema_version": results.SCHEMA_VERSION,
-        "method": method_info,
-        "protocol": protocol_info,
-        "dataset": dataset_info,
+        "method": inputs.method,
+        "protocol": inputs.protocol,
+        "dataset": inputs.dataset,
         "recall_at": full.recall_at,
         "recall_at_1pct": full.recall_at_1pct,
         "mrr": full.mrr,
@@ -166,14 +214,11 @@ def run(opts: RunOptions) -> RunOutcome:
         "pairs": full.pairs,
         "pairs_without_matches": full.pairs_without_matches,
         "points_dropped_nonfinite": int(dropped),
-        "splits": split_docs,
-        "prefixes": prefixes,
-        "timings": {"embed_s": embed_s, "eval_s": eval_s, "total_s": time.perf_counter() - started,
-                    "scans_embedded": int(len(needed) - from_cache), "scans_from_cache": int(from_cache)},
-        "provenance": provenance(str(getattr(method, "device", "cpu")), opts.seed),
+        "splits": evaluation.splits,
+        "prefixes": evaluation.prefixes,
+        "timings": timings,
+        "provenance": prov,
     }
-    results.save(path, record)
-    return RunOutcome(path, record, reused=False)
 
 
 def embed_rows(method, store: DatasetStore, table, rows: np.ndarray, cache: DescriptorCache | None,
@@ -220,13 +265,6 @@ def store_rows(store: DatasetStore, scan_ids: np.ndarray) -> np.ndarray:
     """Rows of the store's table holding the given scan ids."""
     where = {sid: i for i, sid in enumerate(store.table["scan_id"])}
     return np.array([where[sid] for sid in scan_ids], dtype=np.int64)
-
-
-def _rank(method, database: np.ndarray, queries: np.ndarray, k: int) -> np.ndarray:
-    custom = getattr(method, "rank", None)
-    if callable(custom):
-        return custom(database, queries, k)
-    return rank(database, queries, method.meta.similarity, k)
 
 
 def _existing(path: Path, overwrite: str) -> dict | None:

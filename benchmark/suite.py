@@ -5,9 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from vinebench.errors import UnknownNameError, VinebenchError
+from vinebench.errors import UnknownNameError, VinebenchError, unknown_name
 from vinebench.progress import progress_bar
-from vinebench.registry import closest, method_entry, parse_method_spec, protocol
+from vinebench.registry import method_entry, parse_method_spec, protocol
 
 
 @dataclass
@@ -24,9 +24,8 @@ def get_suite(name: str):
     from vinebench.protocols.suites import SUITES
 
     if name not in SUITES:
-        hint = closest(name, SUITES)
-        raise UnknownNameError(f"unknown suite {name!r}" + (f"; did you mean {hint}?" if hint else "")
-                               + " (`vinebench suite list` shows them all)")
+        raise unknown_name(f"unknown suite {name!r}", name, SUITES,
+                           "`vinebench suite list` shows them all")
     return SUITES[name]
 
 

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
+
+from vinebench.errors import UnknownNameError, unknown_name
 
 Similarity = Literal["euclidean", "cosine"]
 InputKind = Literal["voxels", "points4096", "raw"]
@@ -49,6 +52,7 @@ class Method(Protocol):
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray: ...
 
 
+# ---- optional capabilities: the runner checks them with isinstance ------------------------------
 @runtime_checkable
 class Reranking(Protocol):
     """A method that ranks a database itself instead of by plain descriptor similarity."""
@@ -60,11 +64,28 @@ class Reranking(Protocol):
 
 @runtime_checkable
 class Learned(Protocol):
-    """A method with trainable weights."""
+    """A method with trainable weights, run on a device.
+
+    `weights_hash` identifies the loaded weights (None before any are loaded) and goes into every
+    record made with them; `device` is where the network runs (a torch.device or its name).
+    """
+
+    device: Any
+    weights_hash: str | None
+
+    def load_weights(self, path: Path) -> None:
+        """Load a checkpoint file; a checkpoint that does not fit is a VinebenchError naming the
+        first mismatched parameter."""
+        ...
 
     def state_dict(self) -> dict[str, Any]: ...
 
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+def device_of(method: Method) -> str:
+    """Where a method runs, for records and benchmark rows (handcrafted methods: the CPU)."""
+    return str(method.device) if isinstance(method, Learned) else "cpu"
 
 
 @dataclass(frozen=True)
@@ -82,17 +103,12 @@ class MethodEntry:
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def config_for(self, variant: str | None = None, **overrides: Any) -> dict[str, Any]:
-        from vinebench.errors import UnknownNameError
-        from vinebench.registry import closest
-
         config = dict(self.defaults)
         if variant:
             if variant not in self.variants:
-                hint = closest(variant, self.variants)
-                raise UnknownNameError(
-                    f"method {self.meta.name!r} has no variant {variant!r}"
-                    + (f"; did you mean {hint}?" if hint else "")
-                    + f" (variants: {', '.join(sorted(self.variants)) or 'none'})")
+                raise unknown_name(f"method {self.meta.name!r} has no variant {variant!r}", variant,
+                                   self.variants,
+                                   f"variants: {', '.join(sorted(self.variants)) or 'none'}")
             config.update(self.variants[variant])
         unknown = sorted(set(overrides) - set(config))
         if unknown:

@@ -5,19 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from vinebench.eval.groundtruth import leakage
 from vinebench.protocols.base import Protocol, Split
-
-
-def leakage(table: pd.DataFrame, split: Split) -> float | None:
-    """Share of the split's queries that have a training scan within the positive radius."""
-    from vinebench.eval.groundtruth import true_matches
-
-    queries = np.unique(np.concatenate([p.queries for p in split.pairs]))
-    if len(split.train) == 0 or len(queries) == 0:
-        return None if len(queries) == 0 else 0.0
-    xy = table[["easting", "northing"]].to_numpy(np.float64)
-    near = true_matches(xy[split.train], xy[queries], split.positive_radius)
-    return float(np.mean([len(n) > 0 for n in near]))
 
 
 def check_disjoint(split: Split) -> None:

@@ -24,7 +24,8 @@ from vinebench.data.naming import (Mapping, Names, apply_mapping, complete, load
                                    parse_path, recording_name)
 from vinebench.data.pointcloud2 import clean_points
 from vinebench.data.sampling import DEFAULT_MAX_GAP, DEFAULT_STEP, plan_run
-from vinebench.data.sources import BagSource, discover
+from vinebench.data.discover import discover
+from vinebench.data.sources import BagSource
 from vinebench.data.store import STORE_FILE, DatasetStore, RunData, run_key, write_store
 from vinebench.errors import DataError
 from vinebench.progress import progress_bar

@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from sklearn.neighbors import KDTree
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from vinebench.protocols.base import Split
 
 
 def true_matches(db_xy: np.ndarray, query_xy: np.ndarray, radius: float) -> list[np.ndarray]:
@@ -17,3 +24,13 @@ def true_matches(db_xy: np.ndarray, query_xy: np.ndarray, radius: float) -> list
     tree = KDTree(db_xy - origin)
     found = tree.query_radius(query_xy - origin, r=radius)
     return [np.sort(f).astype(np.int64) for f in found]
+
+
+def leakage(table: pd.DataFrame, split: Split) -> float | None:
+    """Share of the split's queries that have a training scan within the positive radius."""
+    queries = np.unique(np.concatenate([p.queries for p in split.pairs]))
+    if len(split.train) == 0 or len(queries) == 0:
+        return None if len(queries) == 0 else 0.0
+    xy = table[["easting", "northing"]].to_numpy(np.float64)
+    near = true_matches(xy[split.train], xy[queries], split.positive_radius)
+    return float(np.mean([len(n) > 0 for n in near]))

@@ -1,0 +1,82 @@
+"""Scoring a protocol's cells: every (database, query set) pair of every split, at every
+descriptor size the method offers, into the metrics a result record keeps."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from vinebench.eval.groundtruth import leakage, true_matches
+from vinebench.eval.metrics import PairMetrics, Summary, needed_k, pair_metrics, summarise
+from vinebench.progress import progress_bar
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from vinebench.protocols.base import Split
+
+# (database descriptors, query descriptors, k) -> (queries, k) database indices, best first
+Ranker = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Descriptors:
+    """Descriptors of some rows of a protocol's scan table."""
+
+    rows: np.ndarray      # sorted table rows
+    vectors: np.ndarray   # (len(rows), dim) float32, in the order of `rows`
+
+    def of(self, rows: np.ndarray) -> np.ndarray:
+        return self.vectors[np.searchsorted(self.rows, rows)]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The metrics of a whole protocol: over all pairs, per split, and per descriptor prefix."""
+
+    summary: Summary
+    splits: list[dict]
+    prefixes: dict[str, dict]
+
+
+def needed_rows(splits: Sequence[Split]) -> np.ndarray:
+    """The sorted table rows that some pair searches or queries."""
+    return np.unique(np.concatenate([np.r_[p.database, p.queries] for s in splits for p in s.pairs]))
+
+
+def evaluate(table: pd.DataFrame, splits: Sequence[Split], descriptors: Descriptors,
+             ranker: Ranker, dim: int, nested_dims: Sequence[int] = (),
+             quiet: bool = False) -> Evaluation:
+    """Rank and score every pair with the full descriptor, and with the first d dimensions for
+    each Matryoshka size d in `nested_dims` (whose last is the full size)."""
+    xy = table[["easting", "northing"]].to_numpy(np.float64)
+    dims = list(nested_dims) or [int(dim)]
+    full = dims[-1]
+    per_dim: dict[int, list[PairMetrics]] = {d: [] for d in dims}
+    split_docs = []
+    with progress_bar(sum(len(s.pairs) for s in splits), "evaluating", quiet, unit="pair") as advance:
+        for split in splits:
+            for pair in split.pairs:
+                matches = true_matches(xy[pair.database], xy[pair.queries], split.positive_radius)
+                k = needed_k(len(pair.database))
+                db, q = descriptors.of(pair.database), descriptors.of(pair.queries)
+                for d in dims:
+                    ranked = ranker(db[:, :d], q[:, :d], k)
+                    per_dim[d].append(pair_metrics(pair.label, ranked, matches, len(pair.database)))
+                advance(1)
+            own = per_dim[full][-len(split.pairs):]
+            split_docs.append({"label": split.label, "train": int(len(split.train)),
+                               "leakage": leakage(table, split),
+                               "positive_radius": split.positive_radius,
+                               "tuple_radii": list(split.tuple_radii), **vars(summarise(own)),
+                               "pairs": [p.to_dict() for p in own]})
+    prefixes = {}
+    if nested_dims:
+        for d in dims:
+            s = summarise(per_dim[d])
+            prefixes[str(d)] = {"recall_at": s.recall_at, "recall_at_1pct": s.recall_at_1pct,
+                                "mrr": s.mrr}
+    return Evaluation(summarise(per_dim[full]), split_docs, prefixes)
