@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
@@ -50,6 +51,27 @@ class Method(Protocol):
     config: dict[str, Any]
 
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray: ...
+
+
+def embed_each(describe: Callable[[np.ndarray], np.ndarray], clouds: Sequence[np.ndarray], dim: int,
+               progress: Progress | None = None, threads: int = 1) -> np.ndarray:
+    """`embed()` of a method that describes one cloud at a time: the (len(clouds), dim) float32
+    rows describe(cloud), `progress` advanced by one per cloud. With threads > 1 the clouds are
+    described by a thread pool (worth it when `describe` spends its time outside the GIL)."""
+    out = np.empty((len(clouds), dim), dtype=np.float32)
+    if threads > 1 and len(clouds) > 1:
+        with ThreadPoolExecutor(min(threads, len(clouds))) as pool:
+            rows = pool.map(describe, clouds)
+            for i, row in enumerate(rows):
+                out[i] = row
+                if progress is not None:
+                    progress(1)
+        return out
+    for i, cloud in enumerate(clouds):
+        out[i] = describe(cloud)
+        if progress is not None:
+            progress(1)
+    return out
 
 
 # ---- optional capabilities: the runner checks them with isinstance ------------------------------

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from vinebench.methods.base import MethodEntry, MethodMeta, Progress
+from vinebench.methods.base import MethodEntry, MethodMeta, Progress, embed_each
 
 DIM = 33
 
@@ -62,7 +62,6 @@ class FPFH:
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
         import open3d as o3d
 
-        out = np.empty((len(clouds), DIM), dtype=np.float32)
         # Open3D's thread limit (TBB; OMP_NUM_THREADS is ignored) is process-wide: set it for this call.
         set_threads = getattr(o3d.utility, "set_max_threads", None)
         get_threads = getattr(o3d.utility, "get_max_threads", None)
@@ -70,14 +69,10 @@ class FPFH:
         if set_threads is not None:
             set_threads(int(self.config["threads"]))
         try:
-            for i, cloud in enumerate(clouds):
-                out[i] = self.describe(cloud)
-                if progress is not None:
-                    progress(1)
+            return embed_each(self.describe, clouds, DIM, progress)
         finally:
             if set_threads is not None:
                 set_threads(previous)
-        return out
 
 
 ENTRY = MethodEntry(

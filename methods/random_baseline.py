@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from vinebench.hashing import array_hash
-from vinebench.methods.base import MethodEntry, MethodMeta, Progress
+from vinebench.methods.base import MethodEntry, MethodMeta, Progress, embed_each
 
 META = MethodMeta(
     name="random", family="baseline", learned=False, dim=32, similarity="euclidean",
@@ -33,12 +33,7 @@ class RandomDescriptor:
         return np.random.default_rng(seed).standard_normal(self.dim).astype(np.float32)
 
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
-        out = np.empty((len(clouds), self.dim), dtype=np.float32)
-        for i, cloud in enumerate(clouds):
-            out[i] = self.describe(cloud)
-            if progress is not None:
-                progress(1)
-        return out
+        return embed_each(self.describe, clouds, self.dim, progress)
 
 
 ENTRY = MethodEntry(meta=META, factory=RandomDescriptor, defaults={"dim": 32, "seed": 0})

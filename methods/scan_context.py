@@ -20,14 +20,13 @@ import math
 import os
 import threading
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 
 from vinebench.errors import VinebenchError
 from vinebench.eval.ranking import top_k
-from vinebench.methods.base import MethodEntry, MethodMeta, Progress
+from vinebench.methods.base import MethodEntry, MethodMeta, Progress, embed_each
 
 _CHUNK_BYTES = 64 << 20
 RING_KEYS = ("mean", "occupancy")
@@ -253,7 +252,6 @@ class ScanContext:
         return self.matrix(cloud, scratch).ravel().astype(np.float32)
 
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
-        out = np.empty((len(clouds), self.meta.dim), dtype=np.float32)
         local = threading.local()
 
         def describe(cloud: np.ndarray) -> np.ndarray:
@@ -262,12 +260,7 @@ class ScanContext:
             return self.describe(cloud, local.scratch)
 
         # Most numpy loops release the GIL: on a quiet 2-core machine two threads gave about 1.5x.
-        with ThreadPoolExecutor(max(1, min(_workers(), len(clouds)))) as pool:
-            for i, row in enumerate(pool.map(describe, clouds)):
-                out[i] = row
-                if progress is not None:
-                    progress(1)
-        return out
+        return embed_each(describe, clouds, self.meta.dim, progress, threads=_workers())
 
 
 class ScanContextShift(ScanContext):

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from vinebench.methods.base import MethodEntry, MethodMeta
+from vinebench.methods.base import MethodEntry, MethodMeta, embed_each
 from vinebench.protocols.catalogue import tempo_livox_zones
 
 META = MethodMeta(
@@ -21,16 +21,15 @@ class HeightHistogram:
     def __init__(self, config: dict):
         self.config = dict(config)
 
+    def describe(self, cloud: np.ndarray) -> np.ndarray:
+        c = self.config
+        z = np.clip(cloud[:, 2], c["z_min"], c["z_max"] - 1e-6)
+        r = np.minimum(np.hypot(cloud[:, 0], cloud[:, 1]), c["max_range"] - 1e-6)
+        return np.r_[np.histogram(z, 16, (c["z_min"], c["z_max"]))[0],
+                     np.histogram(r, 16, (0.0, c["max_range"]))[0]]
+
     def embed(self, clouds, progress=None) -> np.ndarray:
-        out = np.zeros((len(clouds), 32), dtype=np.float32)
-        for i, cloud in enumerate(clouds):
-            z = np.clip(cloud[:, 2], self.config["z_min"], self.config["z_max"] - 1e-6)
-            r = np.minimum(np.hypot(cloud[:, 0], cloud[:, 1]), self.config["max_range"] - 1e-6)
-            out[i, :16] = np.histogram(z, 16, (self.config["z_min"], self.config["z_max"]))[0]
-            out[i, 16:] = np.histogram(r, 16, (0.0, self.config["max_range"]))[0]
-            if progress:
-                progress(1)
-        return out
+        return embed_each(self.describe, clouds, 32, progress)
 
 
 ENTRY = MethodEntry(meta=META, factory=HeightHistogram,
