@@ -27,6 +27,7 @@ import numpy as np
 
 from vinebench.bench.common import add_output_options, report
 from vinebench.errors import VinebenchError
+from vinebench.methods.base import Learned
 
 INPUTS = ("seed", "pipeline")
 ORDERS = ("blocked", "interleaved")
@@ -89,12 +90,11 @@ def build_for_timing(spec: str, device: str, input_kind: str, threads: int | Non
 
 
 def _device_label(method) -> str:
-    device = getattr(method, "device", None)
-    if device is None:
+    if not isinstance(method, Learned):
         return "cpu"
     from vinebench.nn.runtime import device_name
 
-    return device_name(device)
+    return device_name(method.device)
 
 
 def _time_once(method, cloud: np.ndarray) -> float:
