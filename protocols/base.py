@@ -11,12 +11,12 @@ import numpy as np
 
 from vinebench.errors import DataError, VinebenchError
 from vinebench.hashing import config_hash
+from vinebench.sites import TUPLE_RADII
 
 if TYPE_CHECKING:
     import pandas as pd
 
 POSITIVE_RADIUS = 5.0
-TUPLE_RADII = {"tempo-vine": (7.0, 15.0), "blt": (5.0, 12.0)}
 RUN_COLUMNS = ["site", "section", "campaign", "run", "sensor"]
 
 

@@ -6,20 +6,8 @@ from vinebench.protocols.alternating import OneInOneOutProtocol, SeasonalProtoco
 from vinebench.protocols.base import Protocol
 from vinebench.protocols.heldout import RunHeldOutProtocol
 from vinebench.protocols.zones import ZoneProtocol
-
-TEMPO_ZONE_CENTRES = (
-    (405156.7520412804, 5025041.790304738),
-    (405104.76748520625, 5025096.011784253),
-    (405154.7637688267, 5025158.401943873),
-    (405179.49875482655, 5025142.53828079),
-)
-TEMPO_ZONE_HALF_WIDTH = 23.0
-BLT_ZONE_CENTRES = (
-    (663182.2045892889, 4479512.9661655035),
-    (663141.6864696341, 4479464.87345549),
-    (663116.3699680234, 4479498.778113787),
-)
-BLT_ZONE_HALF_WIDTH = 13.0
+from vinebench.sites import (BLT_ZONE_CENTRES, BLT_ZONE_HALF_WIDTH, TEMPO_ZONE_CENTRES,
+                             TEMPO_ZONE_HALF_WIDTH)
 
 SEASON_MONTHS = tuple((m, (m,)) for m in ("february", "march", "may", "june_last", "september"))
 SEASON_PACKAGES = (

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from vinebench.data.store import RunData, write_store
-from vinebench.protocols.catalogue import TEMPO_ZONE_CENTRES
+from vinebench.sites import TEMPO_ZONE_CENTRES
 
 
 @pytest.fixture(autouse=True)

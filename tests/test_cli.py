@@ -13,7 +13,7 @@ import pytest
 
 from conftest import make_store
 from vinebench.cli import main
-from vinebench.protocols.catalogue import TEMPO_ZONE_CENTRES
+from vinebench.sites import TEMPO_ZONE_CENTRES
 
 CX, CY = TEMPO_ZONE_CENTRES[0]
 

@@ -6,11 +6,12 @@ import pytest
 
 from conftest import make_store
 from vinebench.errors import DataError, VinebenchError
-from vinebench.protocols.catalogue import (PROTOCOLS, TEMPO_ZONE_CENTRES, tempo_livox_months,
-                                           tempo_livox_oioo, tempo_livox_packages, tempo_livox_run2,
-                                           tempo_livox_run2_months, tempo_livox_zones)
 from vinebench.eval.groundtruth import leakage
+from vinebench.protocols.catalogue import (PROTOCOLS, tempo_livox_months, tempo_livox_oioo,
+                                           tempo_livox_packages, tempo_livox_run2,
+                                           tempo_livox_run2_months, tempo_livox_zones)
 from vinebench.protocols.describe import check_disjoint, describe
+from vinebench.sites import TEMPO_ZONE_CENTRES
 
 CX, CY = TEMPO_ZONE_CENTRES[0]
 CAMPAIGNS = ("2024-02-10", "2024-03-10", "2024-04-10", "2024-05-10", "2024-06-05", "2024-06-25",

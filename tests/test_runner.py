@@ -7,7 +7,8 @@ from conftest import make_store
 from vinebench import results, runner
 from vinebench.data.store import DatasetStore
 from vinebench.errors import DataError, RecordError
-from vinebench.protocols.catalogue import TEMPO_ZONE_CENTRES, tempo_livox_zones
+from vinebench.protocols.catalogue import tempo_livox_zones
+from vinebench.sites import TEMPO_ZONE_CENTRES
 from vinebench.registry import build_method, methods
 from vinebench.runner import RunOptions, run
 

@@ -148,7 +148,7 @@ def test_phenology_follows_the_season():
 
 
 def test_world_is_laid_out_on_the_zone_centres():
-    from vinebench.protocols.catalogue import BLT_ZONE_CENTRES, TEMPO_ZONE_CENTRES
+    from vinebench.sites import BLT_ZONE_CENTRES, TEMPO_ZONE_CENTRES
 
     for dataset, centres in (("tempo-vine", TEMPO_ZONE_CENTRES), ("blt", BLT_ZONE_CENTRES)):
         w = world(dataset, 0)

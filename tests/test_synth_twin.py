@@ -40,7 +40,7 @@ def blt_twin(tmp_path_factory):
 
 
 def test_tempo_twin_store_structure(tempo_twin):
-    from vinebench.protocols.catalogue import TEMPO_ZONE_CENTRES, TEMPO_ZONE_HALF_WIDTH
+    from vinebench.sites import TEMPO_ZONE_CENTRES, TEMPO_ZONE_HALF_WIDTH
 
     out, store, _ = tempo_twin
     t = store.table

@@ -23,6 +23,7 @@ def register(sub) -> None:
 
 def _add_ingest(commands) -> None:
     from vinebench.data.sampling import DEFAULT_MAX_GAP
+    from vinebench.sites import ALL_SENSORS, DATASETS
 
     p = commands.add_parser(
         "ingest", help="ingest ROS bags or CSV exports into a dataset store",
@@ -35,8 +36,8 @@ def _add_ingest(commands) -> None:
                "the names do not say.")
     p.add_argument("paths", nargs="+", type=Path, metavar="PATH",
                    help="a bag, a ROS 2 bag folder, a CSV export folder, or a folder holding them")
-    p.add_argument("--dataset", required=True, choices=["tempo-vine", "blt"])
-    p.add_argument("--sensor", required=True, choices=["velodyne", "livox", "ouster"])
+    p.add_argument("--dataset", required=True, choices=DATASETS)
+    p.add_argument("--sensor", required=True, choices=ALL_SENSORS)
     p.add_argument("--out", required=True, type=Path, metavar="STORE",
                    help="the dataset store folder (created if absent)")
     p.add_argument("--step", type=float, default=None, metavar="M",

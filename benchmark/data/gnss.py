@@ -42,9 +42,6 @@ _BETA = (
     20648693 * _N**6 / 638668800,
 )
 
-# The UTM zone of each site; a site not listed gets the zone of its first fix.
-SITE_ZONES: dict[str, int] = {"aglie": 32, "ktima": 34, "riseholme": 30}
-
 # NavSatStatus values (sensor_msgs/NavSatStatus).
 STATUS_NO_FIX = -1
 STATUS_FIX = 0

@@ -19,20 +19,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vinebench.data.gnss import SITE_ZONES, Drops, check_zone, zone_of
+from vinebench.data.gnss import Drops, check_zone, zone_of
 from vinebench.data.naming import (Mapping, Names, apply_mapping, complete, load_mapping,
                                    parse_path, recording_name)
 from vinebench.data.pointcloud2 import clean_points
-from vinebench.data.sampling import DEFAULT_MAX_GAP, DEFAULT_STEP, plan_run
+from vinebench.data.sampling import DEFAULT_MAX_GAP, plan_run
 from vinebench.data.discover import discover
 from vinebench.data.sources import BagSource
 from vinebench.data.store import STORE_FILE, DatasetStore, RunData, run_key, write_store
 from vinebench.errors import DataError
 from vinebench.progress import progress_bar
+from vinebench.sites import BLT_SITE_OF_ZONE, DATASETS, SAMPLING_STEP, SENSORS, SITE_ZONES
 
-DATASETS = ("tempo-vine", "blt")
-SENSORS = {"tempo-vine": ("velodyne", "livox"), "blt": ("ouster",)}
-BLT_SITE_OF_ZONE = {34: "ktima", 30: "riseholme"}
 
 
 @dataclass
@@ -162,7 +160,7 @@ def ingest(paths: Sequence[Path | str], dataset: str, sensor: str, out: Path | s
     if sensor not in SENSORS[dataset]:
         have = "; ".join(f"{d}: {', '.join(s)}" for d, s in SENSORS.items())
         raise DataError(f"{dataset} has no {sensor} scans ({have}): check --sensor")
-    step = DEFAULT_STEP[dataset] if step is None else float(step)
+    step = SAMPLING_STEP[dataset] if step is None else float(step)
     if not step > 0:
         raise DataError(f"--step must be a positive distance in metres, not {step}")
     if not max_gap > 0:

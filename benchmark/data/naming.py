@@ -25,10 +25,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from vinebench.errors import DataError
+from vinebench.sites import SITES
 
 FIELDS = ("site", "section", "campaign", "date", "month", "run")
 SECTIONS = ("trellis", "pergola")
-SITES = {"tempo-vine": ("aglie",), "blt": ("ktima", "riseholme")}
 
 _MONTHS = {
     **{m: i for i, m in enumerate(["january", "february", "march", "april", "may", "june", "july",

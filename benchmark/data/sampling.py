@@ -14,7 +14,6 @@ import numpy as np
 from vinebench.data.gnss import Drops, Track, build_track, interpolate, monotonic_keep
 from vinebench.errors import DataError
 
-DEFAULT_STEP = {"tempo-vine": 1.0, "blt": 0.5}
 DEFAULT_MAX_GAP = 2.0  # seconds between two fixes beyond which scans in between get no position
 
 

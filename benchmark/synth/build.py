@@ -26,13 +26,13 @@ from vinebench.data.store import STORE_FILE, DatasetStore
 from vinebench.errors import DataError, VinebenchError
 from vinebench.paths import cache_dir
 from vinebench.progress import progress_bar
-from vinebench.synth.campaigns import SENSORS, campaigns
+from vinebench.sites import DATASETS, SENSORS
+from vinebench.synth.campaigns import campaigns
 from vinebench.synth.presets import Preset, preset as get_preset
 
 GENERATOR = "vinebench.synth"
 # Bump whenever a change alters the bags or scans a preset and seed produce (it keys the cache).
 GENERATOR_VERSION = 1
-DATASETS = ("tempo-vine", "blt")
 
 
 def _check(dataset: str) -> None:

@@ -37,7 +37,6 @@ MOUNTS = {
     "ouster": Mount((0.45, 0.0, 1.00)),
 }
 ANTENNA = {"tempo-vine": Mount((-0.20, 0.0, 0.95)), "blt": Mount((0.0, 0.0, 1.60))}
-SENSORS = {"tempo-vine": ("velodyne", "livox"), "blt": ("ouster",)}
 SPEED = {"tempo-vine": 1.0, "blt": 0.7}
 # run1 drives every other inter-row of the trellis (the robot turns on the headland into the next
 # but one), from the one between rows 12 and 13 (x = 5 m) to the one at x = 41 m, so the runs pass

@@ -8,6 +8,7 @@ from pathlib import Path
 
 
 def add_synth_parser(commands) -> None:
+    from vinebench.sites import DATASETS
     from vinebench.synth.presets import PRESETS
 
     presets = "; ".join(f"{p.name}: {p.description}" for p in PRESETS.values())
@@ -17,7 +18,7 @@ def add_synth_parser(commands) -> None:
                     "topic layout under DIR/bags, and ingest them with `data ingest` into the "
                     "store DIR/store (marked synthetic). DIR is written all or nothing.",
         epilog=f"Presets: {presets}.")
-    p.add_argument("--dataset", required=True, choices=["tempo-vine", "blt"])
+    p.add_argument("--dataset", required=True, choices=DATASETS)
     p.add_argument("--preset", default="default", choices=list(PRESETS),
                    help="how much to simulate (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="world and noise seed (default: %(default)s)")

@@ -23,7 +23,8 @@ from vinebench.data.gnss import latlon_to_utm
 from vinebench.data.navsatfix import NAVSATFIX
 from vinebench.data.sampling import distance_sample
 from vinebench.synth import gnss
-from vinebench.synth.campaigns import ANTENNA, MOUNTS, SENSORS, SPEED, RunSpec, campaigns
+from vinebench.sites import SENSORS
+from vinebench.synth.campaigns import ANTENNA, MOUNTS, SPEED, RunSpec, campaigns
 from vinebench.synth.geometry import Scene
 from vinebench.synth.phenology import phenology
 from vinebench.synth.presets import Preset, preset as get_preset

@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from vinebench.sites import BLT_ZONE_CENTRES, SITE_ZONES, TEMPO_ZONE_CENTRES
 from vinebench.synth import geometry as g
 from vinebench.synth.phenology import Phenology
 
@@ -218,8 +219,6 @@ def _origin(centre: tuple[float, float], local: tuple[float, float]) -> tuple[fl
 
 
 def _tempo(seed: int) -> World:
-    from vinebench.protocols.catalogue import TEMPO_ZONE_CENTRES
-
     rng = np.random.default_rng([seed, 32, 1])
     # The layout is drawn around the test zones (whose centres lie on the real trajectories): the
     # centres fall at about (17, -58), (-35, -4), (15, 58) and (40, 43) in local metres, the south
@@ -251,14 +250,12 @@ def _tempo(seed: int) -> World:
         marks.append(Landmark("pole", x, -72.0 + rng.normal(0, 0.2), (9.0,)))
     marks.append(Landmark("fence", -52.0, 0.0, (-62.0, 62.0)))
     marks.append(Landmark("bins", -46.0, 62.0, (3,), 0.0))
-    return World("aglie", "tempo-vine", 32, origin, 262.0, terrain, blocks, vines, posts, marks,
+    return World("aglie", "tempo-vine", SITE_ZONES["aglie"], origin, 262.0, terrain, blocks, vines, posts, marks,
                  [(-14.0, 65.0, 0.05), (63.0, -64.0, 1.55), (-56.0, -64.5, 0.1), (31.0, 66.0, 3.1)],
                  "van", seed, (-46.0, 60.0, -60.0, 62.0), roads=[(-140.0, 160.0, -70.5, -66.0)])
 
 
 def _blt(seed: int) -> World:
-    from vinebench.protocols.catalogue import BLT_ZONE_CENTRES
-
     rng = np.random.default_rng([seed, 34, 1])
     # zone centres at about (32, 23), (-8, -25), (-34, 9) local: the north end of the eastmost
     # inter-row driven, the south end of the middle one, the westmost one's northern half
@@ -282,7 +279,7 @@ def _blt(seed: int) -> World:
                               (rng.uniform(1.8, 2.5), rng.uniform(4.0, 5.5))))
     for y in (-45.0, -10.0, 25.0, 60.0):
         marks.append(Landmark("pole", 60.0, y, (9.5,)))
-    return World("ktima", "blt", 34, origin, 95.0, terrain, {"trellis": block}, {"trellis": vines},
+    return World("ktima", "blt", SITE_ZONES["ktima"], origin, 95.0, terrain, {"trellis": block}, {"trellis": vines},
                  {"trellis": posts}, marks, [(48.0, 36.0, 0.0), (-45.0, -37.0, 1.57), (12.0, -36.0, 0.0)],
                  "tractor", seed, (-41.0, 41.0, -29.0, 23.0), roads=[(-110.0, 110.0, 36.0, 40.0)],
                  grass_density=9.0, meadow_density=2.0)
