@@ -11,7 +11,7 @@ from vinebench.synth.gnss import FIXED, FLOAT, LOST, SINGLE, GnssModel, simulate
 from vinebench.synth.phenology import phenology
 from vinebench.synth.sensors import MID360, OS1_16, VLP16, Mount, scan, sensor_model
 from vinebench.synth.trajectory import Trajectory, drive, plan_path
-from vinebench.synth.world import Terrain, world
+from vinebench.synth.layout import Terrain, world
 
 
 def flat_terrain() -> Terrain:

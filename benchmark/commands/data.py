@@ -76,7 +76,8 @@ SUBCOMMANDS = [_add_ingest, _add_info, _add_synth]
 
 
 def run_ingest(args: argparse.Namespace) -> int:
-    from vinebench.data.ingest import IngestFailed, ingest, summary_text
+    from vinebench.data.ingest import ingest
+    from vinebench.data.ingest_report import IngestFailed, summary_text
 
     try:
         report = ingest(args.paths, args.dataset, args.sensor, args.out, step=args.step,

@@ -13,13 +13,14 @@ import shutil
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from vinebench.data.gnss import Drops, check_zone, zone_of
+from vinebench.data.gnss import check_zone, zone_of
+from vinebench.data.ingest_report import IngestFailed, IngestReport, SourceReport, short_name
 from vinebench.data.naming import (Mapping, Names, apply_mapping, complete, load_mapping,
                                    parse_path, recording_name)
 from vinebench.data.pointcloud2 import clean_points
@@ -31,68 +32,6 @@ from vinebench.errors import DataError
 from vinebench.progress import progress_bar
 from vinebench.sites import BLT_SITE_OF_ZONE, DATASETS, SAMPLING_STEP, SENSORS, SITE_ZONES
 
-
-
-@dataclass
-class SourceReport:
-    """What happened to one input."""
-
-    input: str
-    storage: str = ""
-    run: str = ""
-    names: dict = field(default_factory=dict)
-    lidar_topic: str = ""
-    gnss_topic: str = ""
-    time_base: str = ""
-    scans_read: int = 0
-    scans_kept: int = 0
-    fixes_read: int = 0
-    fixes_used: int = 0
-    points_kept: int = 0
-    drops: Drops = field(default_factory=Drops)
-    error: str | None = None
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["drops"] = [{"what": w, "reason": r, "count": c} for (w, r), c in self.drops.counts.items()]
-        return d
-
-
-@dataclass
-class IngestReport:
-    store: str
-    dataset: str
-    sensor: str
-    step: float
-    sources: list[SourceReport] = field(default_factory=list)
-    scans_in_store: int = 0
-    fingerprint: str = ""
-    seconds: float = 0.0
-
-    @property
-    def ingested(self) -> list[SourceReport]:
-        return [s for s in self.sources if s.error is None and s.scans_kept]
-
-    @property
-    def skipped(self) -> list[SourceReport]:
-        return [s for s in self.sources if s.error is not None]
-
-    def to_dict(self) -> dict:
-        return {"store": self.store, "dataset": self.dataset, "sensor": self.sensor,
-                "step_m": self.step, "runs": len(self.ingested),
-                "scans_read": sum(s.scans_read for s in self.ingested),
-                "scans_kept": sum(s.scans_kept for s in self.ingested),
-                "skipped": len(self.skipped), "scans_in_store": self.scans_in_store,
-                "fingerprint": self.fingerprint, "seconds": round(self.seconds, 3),
-                "inputs": [s.to_dict() for s in self.sources]}
-
-
-class IngestFailed(DataError):
-    """Nothing could be ingested; `report` says what happened to each input."""
-
-    def __init__(self, message: str, report: IngestReport):
-        super().__init__(message)
-        self.report = report
 
 
 class CloudSpill(Sequence):
@@ -138,10 +77,6 @@ class _Planned:
     recording: str
     key: str = ""
     zone: int = 0
-
-
-def _short(name: str) -> str:
-    return Path(name.split(" (+")[0]).name or name
 
 
 def ingest(paths: Sequence[Path | str], dataset: str, sensor: str, out: Path | str, *,
@@ -372,7 +307,7 @@ def _process(p: _Planned, spill: CloudSpill, sensor: str, step: float, max_gap: 
     src, rep, names = p.src, p.rep, p.names
     probe = src.probe_result
     where = src.name
-    short = _short(where)
+    short = short_name(where)
     with progress_bar(probe.scans + probe.fixes, f"survey {short}", quiet, unit="msg") as adv:
         survey = src.survey(adv)
     rep.scans_read = len(survey.scan_header_ns)
@@ -415,32 +350,3 @@ def _process(p: _Planned, spill: CloudSpill, sensor: str, step: float, max_gap: 
     })
     rep.scans_kept = len(rows)
     return RunData(rows, spill)
-
-
-def summary_text(report: IngestReport) -> str:
-    """The tables printed at the end of `vinebench data ingest`."""
-    from tabulate import tabulate
-
-    lines = []
-    ok = report.ingested
-    lines.append(f"ingested {len(ok)} run(s), {sum(s.scans_kept for s in ok)} scans kept of "
-                 f"{sum(s.scans_read for s in ok)} read, into {report.store} ({report.dataset}, "
-                 f"{report.sensor}, one scan every {report.step:g} m); the store holds "
-                 f"{report.scans_in_store} scans")
-    if report.sources:
-        rows = [{"input": s.input, "storage": s.storage, "run": s.run or "-",
-                 "lidar topic": s.lidar_topic, "gnss topic": s.gnss_topic,
-                 "scans read": s.scans_read, "scans kept": s.scans_kept,
-                 "fixes read": s.fixes_read, "fixes used": s.fixes_used,
-                 "time base": s.time_base, "status": "ok" if s.error is None else "skipped"}
-                for s in report.sources]
-        lines += ["", tabulate(rows, headers="keys")]
-    drops = [{"input": _short(s.input), "dropped": w, "why": r, "count": c}
-             for s in report.sources if s.error is None for (w, r), c in s.drops.counts.items()]
-    if drops:
-        lines += ["", tabulate(drops, headers="keys")]
-    if report.skipped:
-        lines += ["", tabulate([{"skipped": s.input, "why": s.error} for s in report.skipped],
-                               headers="keys")]
-    return "\n".join(lines)
-

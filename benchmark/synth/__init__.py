@@ -4,9 +4,10 @@ layout, then ingested by the real ingest into a dataset store (the embedded defa
     from vinebench.synth import default_store
     store = default_store("tempo-vine", preset="default", seed=0)
 
-Modules: world (meshes of the sites), phenology (what grows when), sensors (VLP-16, MID360,
-OS1-16), trajectory (paths and poses), campaigns (runs and bag names), gnss (NavSatFix), recorder
-(bags), presets, build (generate, cache). Heavy imports (open3d, rosbags) happen on first use.
+Modules: layout (the sites' terrain, rows and landmarks), structures and vegetation (their
+meshes: what persists and what grows), scene (one campaign's meshes), phenology (what grows
+when), sensors (VLP-16, MID360, OS1-16), trajectory (paths and poses), campaigns (runs and bag
+names), gnss (NavSatFix), recorder (bags), presets, build (generate, cache). Heavy imports (open3d, rosbags) happen on first use.
 """
 
 from __future__ import annotations

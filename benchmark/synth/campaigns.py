@@ -23,7 +23,7 @@ import numpy as np
 
 from vinebench.synth.sensors import Mount
 from vinebench.synth.trajectory import Pass
-from vinebench.synth.world import World, world
+from vinebench.synth.layout import World, world
 
 TEMPO_DATES = ("2023-02-21", "2023-03-21", "2023-04-18", "2023-05-16", "2023-06-06", "2023-06-27",
                "2023-07-11", "2023-07-25", "2023-08-29", "2023-09-19", "2023-10-17")

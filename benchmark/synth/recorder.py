@@ -30,7 +30,8 @@ from vinebench.synth.phenology import phenology
 from vinebench.synth.presets import Preset, preset as get_preset
 from vinebench.synth.sensors import Frame, Lidar, scan, sensor_model, sensor_pose
 from vinebench.synth.trajectory import Trajectory, drive, plan_path
-from vinebench.synth.world import World, scene_meshes, world
+from vinebench.synth.layout import World, world
+from vinebench.synth.scene import scene_meshes
 
 SENSOR_IDS = {"velodyne": 1, "livox": 2, "ouster": 3}
 LATENCY = {"velodyne": 0.012, "livox": 0.004, "ouster": 0.008, "gnss": 0.035}

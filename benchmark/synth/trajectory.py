@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vinebench.synth.world import Terrain
+from vinebench.synth.layout import Terrain
 
 
 @dataclass(frozen=True)
