@@ -24,6 +24,7 @@ from vinebench.protocols.base import Protocol
 from vinebench.provenance import provenance
 from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
 from vinebench.results import OVERWRITE_MODES
+from vinebench.synth.presets import PRESETS, Preset
 
 Overwrite = Literal["never", "always", "missing"]
 EMBED_BATCH = 32
@@ -41,7 +42,7 @@ class RunOptions:
     cache: bool = True
     weights: Path | None = None
     device: str | None = None
-    preset: str = "default"
+    preset: Preset = PRESETS["default"]
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ class RunOutcome:
     reused: bool
 
 
-def open_data(data: Path | None, dataset: str, preset: str = "default") -> DatasetStore:
+def open_data(data: Path | None, dataset: str, preset: Preset = PRESETS["default"]) -> DatasetStore:
     """The store at `data`, or else the synthetic twin of `dataset` at `preset` (built once into
     the cache folder; see vinebench.synth)."""
     if data is not None:

@@ -8,6 +8,7 @@ from pathlib import Path
 from vinebench.errors import UnknownNameError, VinebenchError, unknown_name
 from vinebench.progress import progress_bar
 from vinebench.registry import method_entry, parse_method_spec, protocol
+from vinebench.synth.presets import PRESETS, Preset
 
 
 @dataclass
@@ -57,7 +58,8 @@ def stores_by_dataset(data: list[Path]) -> dict[str, Path]:
 
 
 def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing",
-              quiet: bool = False, seed: int = 0, preset: str = "default") -> list[CellOutcome]:
+              quiet: bool = False, seed: int = 0, preset: Preset = PRESETS["default"]
+              ) -> list[CellOutcome]:
     """Every cell of suite `name`; `data` holds at most one store per dataset (others: default)."""
     from vinebench.runner import RunOptions, run
 

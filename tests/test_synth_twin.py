@@ -16,6 +16,7 @@ import pytest
 
 from vinebench.data.store import DatasetStore
 from vinebench.errors import VinebenchError
+from vinebench.synth.presets import PRESETS
 
 TEMPO_ONLY = (0, 5)   # February and the last June
 BLT_ONLY = (0, 7)
@@ -125,7 +126,7 @@ def test_presets_set_each_sensors_resolution(tmp_path, monkeypatch):
     from vinebench.data import livox
     from vinebench.synth import build, presets
 
-    assert build.source_info("tempo-vine", "default", 0)["resolution"] == {
+    assert build.source_info("tempo-vine", presets.PRESETS["default"], 0)["resolution"] == {
         "livox": "full", "velodyne": "low"}
     mixed = replace(presets.PRESETS["tiny"], name="mixed", sensor_resolution={"livox": "full"})
     monkeypatch.setitem(presets.PRESETS, "mixed", mixed)
@@ -246,7 +247,7 @@ def _fake(calls: list, delay: float = 0.0, fail: list | None = None):
     from vinebench.synth import build
 
     def fake(dataset, out, preset="default", seed=0, **kw):
-        calls.append((dataset, preset, seed))
+        calls.append((dataset, preset.name, seed))
         time.sleep(delay)
         if fail:
             fail.pop()
@@ -273,7 +274,8 @@ def test_default_store_is_built_once_and_cached(monkeypatch, isolated_cache):
     a = build.default_store("tempo-vine", "tiny", 0)
     b = build.default_store("tempo-vine", "tiny", 0)
     assert calls == [("tempo-vine", "tiny", 0)]
-    assert a.root == b.root == isolated_cache / "synth" / build.cache_key("tempo-vine", "tiny", 0)
+    assert a.root == b.root == (isolated_cache / "synth"
+                                / build.cache_key("tempo-vine", PRESETS["tiny"], 0))
     assert f"v{build.GENERATOR_VERSION}" in a.root.name and a.synthetic
     build.default_store("tempo-vine", "tiny", 3)          # another seed: another twin
     build.default_store("tempo-vine", "default", 0)       # another preset: another twin
@@ -294,12 +296,12 @@ def test_interrupted_build_leaves_nothing_used(monkeypatch, isolated_cache):
     with pytest.raises(KeyboardInterrupt):
         build.default_store("blt", "tiny", 0)
     base = isolated_cache / "synth"
-    assert not (base / build.cache_key("blt", "tiny", 0)).exists()
+    assert not (base / build.cache_key("blt", PRESETS["tiny"], 0)).exists()
     assert not list(base.glob(".*.build-*"))
     store = build.default_store("blt", "tiny", 0)          # the next call builds it anew
     assert len(calls) == 2 and store.dataset == "blt"
     # leftovers of a killed builder (no cleanup ran) are removed by the next builder
-    key = build.cache_key("blt", "tiny", 5)
+    key = build.cache_key("blt", PRESETS["tiny"], 5)
     (base / f".{key}.build-dead").mkdir()
     (base / f".{key}.build-dead" / "half.mcap").write_bytes(b"x")
     build.default_store("blt", "tiny", 5)
@@ -329,10 +331,10 @@ def test_runner_uses_the_twin_when_no_data_is_given(monkeypatch):
 
     importlib.import_module("vinebench.synth.build")
     seen = []
-    monkeypatch.setattr(synth.build, "default_store", lambda d, p="default", seed=0: seen.append((d, p)) or "S",
-                        raising=True)
+    monkeypatch.setattr(synth.build, "default_store",
+                        lambda d, p, seed=0: seen.append((d, p.name)) or "S", raising=True)
     assert runner.open_data(None, "blt") == "S"
-    assert runner.open_data(None, "tempo-vine", "tiny") == "S"
+    assert runner.open_data(None, "tempo-vine", synth.PRESETS["tiny"]) == "S"
     assert seen == [("blt", "default"), ("tempo-vine", "tiny")]
 
 

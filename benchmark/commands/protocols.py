@@ -23,9 +23,10 @@ def describe_main(args) -> int:
     from vinebench.protocols.describe import describe, describe_rows
     from vinebench.registry import protocol
     from vinebench.runner import open_data
+    from vinebench.synth.presets import preset
 
     proto = protocol(args.name)
-    store = open_data(args.data, proto.dataset, args.preset)
+    store = open_data(args.data, proto.dataset, preset(args.preset))
     doc = describe(proto, proto.select(store.table))
     doc["data"] = {"store": str(store.root), "fingerprint": store.fingerprint, "synthetic": store.synthetic}
     if args.json:

@@ -6,15 +6,18 @@ from pathlib import Path
 
 
 def add_data_options(p, many: bool = False) -> None:
-    """--data STORE and --preset P, shared by every command that reads a data set."""
+    """--data STORE and --preset P, shared by every command that reads a data set; the command
+    turns the preset's name into its Preset with `preset(args.preset)`, once."""
+    from vinebench.synth.presets import PRESETS
+
     if many:
         p.add_argument("--data", type=Path, action="append", default=[],
                        help="dataset store folder, once per dataset (default: the synthetic twins)")
     else:
         p.add_argument("--data", type=Path, help="dataset store folder (default: the synthetic twin "
                                                  "of the protocol's dataset)")
-    p.add_argument("--preset", default="default",
-                   help="the twin used when --data is absent: tiny, default or full (default: %(default)s)")
+    p.add_argument("--preset", default="default", choices=list(PRESETS),
+                   help="the twin used when --data is absent (default: %(default)s)")
 
 
 def register(sub) -> None:
@@ -54,11 +57,12 @@ def main(args) -> int:
     from tabulate import tabulate
 
     from vinebench.runner import RunOptions, run
+    from vinebench.synth.presets import preset
 
     outcome = run(RunOptions(method=args.method, protocol=args.protocol, data=args.data,
                              out=args.out, seed=args.seed, overwrite=args.overwrite,
                              quiet=args.quiet, cache=not args.no_cache, weights=args.weights,
-                             device=args.device, preset=args.preset))
+                             device=args.device, preset=preset(args.preset)))
     rec = outcome.record
     if outcome.reused:
         print(f"record {outcome.path} is complete; nothing to do (--overwrite always recomputes it)")

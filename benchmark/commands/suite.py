@@ -37,9 +37,10 @@ def run_main(args) -> int:
     from tabulate import tabulate
 
     from vinebench.suite import run_suite
+    from vinebench.synth.presets import preset
 
     outcomes = run_suite(args.name, args.data, args.out, args.overwrite, args.quiet, args.seed,
-                         preset=args.preset)
+                         preset=preset(args.preset))
     rows = []
     for o in outcomes:
         rec = o.record or {}

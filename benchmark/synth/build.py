@@ -60,7 +60,7 @@ def _mp_context():
     return mp.get_context("spawn")
 
 
-def simulate_campaigns(dataset: str, root: Path, preset: str = "default", seed: int = 0,
+def simulate_campaigns(dataset: str, root: Path, preset: Preset, seed: int = 0,
                        workers: int | None = None, only: tuple[int, ...] | None = None
                        ) -> Iterator[tuple[int, list[dict]]]:
     """Write the bags of every campaign of the twin (or of the campaign indices `only`) under
@@ -69,7 +69,6 @@ def simulate_campaigns(dataset: str, root: Path, preset: str = "default", seed: 
     from vinebench.synth.recorder import write_campaign
 
     _check(dataset)
-    get_preset(preset)
     todo = [c.index for c in campaigns(dataset, seed) if only is None or c.index in only]
     n = min(_workers(workers), len(todo))
     if n <= 1:
@@ -82,19 +81,6 @@ def simulate_campaigns(dataset: str, root: Path, preset: str = "default", seed: 
                    for i in todo}
         for fut in as_completed(futures):
             yield futures[fut], [asdict(r) for r in fut.result()]
-
-
-def write_bags(dataset: str, root: Path, preset: str = "default", seed: int = 0,
-               workers: int | None = None, quiet: bool = False,
-               only: tuple[int, ...] | None = None) -> list[dict]:
-    """Write the twin's bags under `root` (no ingest); returns what each run wrote."""
-    n = len(only) if only is not None else len(campaigns(dataset, seed))
-    out: list[dict] = []
-    with progress_bar(n, f"simulating {dataset} ({preset})", quiet, unit="campaign") as adv:
-        for _, written in simulate_campaigns(dataset, root, preset, seed, workers, only):
-            out += written
-            adv(1)
-    return sorted(out, key=lambda r: r["bag"])
 
 
 def _mapping_for(root: Path, written: list[dict]):
@@ -146,17 +132,16 @@ def _stamp_source(store_root: Path, source: dict) -> None:
     atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
 
 
-def source_info(dataset: str, preset: str, seed: int) -> dict:
-    p = get_preset(preset)
+def source_info(dataset: str, p: Preset, seed: int) -> dict:
     config = {k: v for k, v in asdict(p).items() if k != "description"}
     return {"kind": "synthetic twin", "generator": GENERATOR, "version": GENERATOR_VERSION,
-            "dataset": dataset, "preset": preset, "seed": int(seed),
+            "dataset": dataset, "preset": p.name, "seed": int(seed),
             "preset_config": json.loads(json.dumps(config)),
             "step_m": {s: p.step[s] for s in SENSORS[dataset]},
             "resolution": {s: p.resolution_of(s) for s in SENSORS[dataset]}, "frames": p.frames}
 
 
-def build(dataset: str, out: Path, preset: str = "default", seed: int = 0, *,
+def build(dataset: str, out: Path, p: Preset, seed: int = 0, *,
           workers: int | None = None, quiet: bool = False, keep_bags: bool = True,
           only: tuple[int, ...] | None = None) -> dict:
     """Write bags under out/bags and ingest them into out/store (out must be new or empty).
@@ -166,7 +151,6 @@ def build(dataset: str, out: Path, preset: str = "default", seed: int = 0, *,
     by itself: `generate` and `default_store` build into a temporary folder and rename it.
     """
     _check(dataset)
-    p = get_preset(preset)
     out = Path(out)
     t0 = time.perf_counter()
     bag_root = out / "bags"
@@ -174,9 +158,9 @@ def build(dataset: str, out: Path, preset: str = "default", seed: int = 0, *,
     reports: list[dict] = []
     ingest_s = 0.0
     n = len(only) if only is not None else len(campaigns(dataset, seed))
-    with progress_bar(n, f"simulating and ingesting {dataset} ({preset})", quiet,
+    with progress_bar(n, f"simulating and ingesting {dataset} ({p.name})", quiet,
                       unit="campaign") as adv:
-        for _, batch in simulate_campaigns(dataset, bag_root, preset, seed, workers, only):
+        for _, batch in simulate_campaigns(dataset, bag_root, p, seed, workers, only):
             t1 = time.perf_counter()
             reports += ingest_bags(dataset, bag_root, out / "store", batch, p, quiet=True)
             ingest_s += time.perf_counter() - t1
@@ -190,10 +174,10 @@ def build(dataset: str, out: Path, preset: str = "default", seed: int = 0, *,
                         target.unlink(missing_ok=True)
             adv(1)
     if not written:
-        raise DataError(f"preset {preset!r} records no campaign of {dataset}")
+        raise DataError(f"preset {p.name!r} records no campaign of {dataset}")
     written.sort(key=lambda r: r["bag"])
     total = time.perf_counter() - t0
-    info = {**source_info(dataset, preset, seed), "runs": len(written),
+    info = {**source_info(dataset, p, seed), "runs": len(written),
             "campaigns": None if only is None else sorted(only),
             "frames_written": {s: sum(r["frames"].get(s, 0) for r in written)
                                for s in SENSORS[dataset]},
@@ -207,20 +191,20 @@ def build(dataset: str, out: Path, preset: str = "default", seed: int = 0, *,
     return info
 
 
-def generate(dataset: str, out: Path | str, preset: str = "default", seed: int = 0, *,
+def generate(dataset: str, out: Path | str, preset: Preset | str = "default", seed: int = 0, *,
              workers: int | None = None, quiet: bool = False, keep_bags: bool = True,
              only: tuple[int, ...] | None = None) -> DatasetStore:
     """`vinebench data synth`: the twin's bags and store under `out`, all or nothing (`only`:
     just these campaign indices, for tests)."""
     _check(dataset)
-    get_preset(preset)
+    p = get_preset(preset)
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise VinebenchError(f"--out {out} exists and is not empty: pass a new folder")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.synth-", dir=out.parent))
     try:
-        build(dataset, tmp, preset, seed, workers=workers, quiet=quiet, keep_bags=keep_bags,
+        build(dataset, tmp, p, seed, workers=workers, quiet=quiet, keep_bags=keep_bags,
               only=only)
         if out.exists():
             out.rmdir()
@@ -230,8 +214,8 @@ def generate(dataset: str, out: Path | str, preset: str = "default", seed: int =
     return DatasetStore.open(out / "store")
 
 
-def cache_key(dataset: str, preset: str, seed: int) -> str:
-    return f"{dataset}-{preset}-v{GENERATOR_VERSION}-seed{int(seed)}"
+def cache_key(dataset: str, p: Preset, seed: int) -> str:
+    return f"{dataset}-{p.name}-v{GENERATOR_VERSION}-seed{int(seed)}"
 
 
 @contextmanager
@@ -247,29 +231,29 @@ def _locked(path: Path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _valid(target: Path, dataset: str, preset: str, seed: int) -> bool:
+def _valid(target: Path, dataset: str, p: Preset, seed: int) -> bool:
     try:
         meta = json.loads((target / STORE_FILE).read_text())
     except (OSError, ValueError):
         return False
     src = meta.get("source") or {}
-    want = source_info(dataset, preset, seed)
+    want = source_info(dataset, p, seed)
     return (meta.get("dataset") == dataset and src.get("generator") == GENERATOR
-            and src.get("version") == GENERATOR_VERSION and src.get("preset") == preset
+            and src.get("version") == GENERATOR_VERSION and src.get("preset") == p.name
             and src.get("seed") == int(seed) and src.get("preset_config") == want["preset_config"])
 
 
-def default_store(dataset: str, preset: str = "default", seed: int = 0) -> DatasetStore:
+def default_store(dataset: str, preset: Preset | str = "default", seed: int = 0) -> DatasetStore:
     """The synthetic twin of `dataset` at `preset`, built once into the cache and reused."""
     _check(dataset)
-    get_preset(preset)
+    p = get_preset(preset)
     base = cache_dir() / "synth"
-    key = cache_key(dataset, preset, seed)
+    key = cache_key(dataset, p, seed)
     target = base / key
-    if _valid(target, dataset, preset, seed):
+    if _valid(target, dataset, p, seed):
         return DatasetStore.open(target)
     with _locked(base / f".{key}.lock"):
-        if _valid(target, dataset, preset, seed):  # a concurrent builder finished meanwhile
+        if _valid(target, dataset, p, seed):  # a concurrent builder finished meanwhile
             return DatasetStore.open(target)
         for stale in base.glob(f".{key}.build-*"):   # an interrupted build's leftovers
             shutil.rmtree(stale, ignore_errors=True)
@@ -281,9 +265,9 @@ def default_store(dataset: str, preset: str = "default", seed: int = 0) -> Datas
 
             quiet = not sys.stderr.isatty()
             if not quiet:
-                print(f"vinebench: building the synthetic {dataset} twin (preset {preset}, seed "
+                print(f"vinebench: building the synthetic {dataset} twin (preset {p.name}, seed "
                       f"{seed}) into {target}; this happens once", file=sys.stderr)
-            build(dataset, tmp, preset, seed, quiet=quiet, keep_bags=False)
+            build(dataset, tmp, p, seed, quiet=quiet, keep_bags=False)
             (tmp / "synth.json").replace(tmp / "store" / "synth.json")
             os.replace(tmp / "store", target)
         finally:

@@ -34,8 +34,9 @@ def add_synth_parser(commands) -> None:
 
 def run_synth(args: argparse.Namespace) -> int:
     from vinebench.synth.build import generate
+    from vinebench.synth.presets import preset
 
-    store = generate(args.dataset, args.out, args.preset, args.seed, workers=args.workers,
+    store = generate(args.dataset, args.out, preset(args.preset), args.seed, workers=args.workers,
                      quiet=args.quiet, keep_bags=not args.no_bags)
     src = {k: v for k, v in store.meta.get("source", {}).items() if k != "ingest"}
     table = store.table

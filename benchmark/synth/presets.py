@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from vinebench.errors import VinebenchError
+from vinebench.errors import unknown_name
 
 
 @dataclass(frozen=True)
@@ -55,8 +55,10 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
 )}
 
 
-def preset(name: str) -> Preset:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise VinebenchError(f"unknown preset {name!r}: use one of {', '.join(PRESETS)}") from None
+def preset(p: Preset | str) -> Preset:
+    """The preset named `p` (a Preset is returned as it is)."""
+    if isinstance(p, Preset):
+        return p
+    if p not in PRESETS:
+        raise unknown_name(f"unknown preset {p!r}", p, PRESETS, f"use one of {', '.join(PRESETS)}")
+    return PRESETS[p]

@@ -27,7 +27,7 @@ from vinebench.sites import SENSORS
 from vinebench.synth.campaigns import ANTENNA, MOUNTS, SPEED, RunSpec, campaigns
 from vinebench.synth.geometry import Scene
 from vinebench.synth.phenology import phenology
-from vinebench.synth.presets import Preset, preset as get_preset
+from vinebench.synth.presets import Preset
 from vinebench.synth.sensors import Frame, Lidar, scan, sensor_model, sensor_pose
 from vinebench.synth.trajectory import Trajectory, drive, plan_path
 from vinebench.synth.layout import World, world
@@ -219,10 +219,9 @@ def write_run(w: World, scene: Scene, run: RunSpec, p: Preset, seed: int, root: 
     return out
 
 
-def write_campaign(dataset: str, index: int, preset_name: str, seed: int, root: str,
+def write_campaign(dataset: str, index: int, p: Preset, seed: int, root: str,
                    nthreads: int = 0) -> list[RunWritten]:
     """Write the bags of every run of campaign `index` under `root` (a worker's task)."""
-    p = get_preset(preset_name)
     spec = campaigns(dataset, seed)[index]
     w, scene = campaign_scene(dataset, index, seed, nthreads)
     return [write_run(w, scene, run, p, seed, Path(root)) for run in spec.runs]
