@@ -126,9 +126,17 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 def scan_context(cloud: np.ndarray, rings: int = 20, sectors: int = 60, max_range: float = 60.0,
                  sensor_height: float = 2.0, voxel: float | None = 0.1, max_points_per_cell: int = 500,
                  scratch: _Scratch | None = None) -> np.ndarray:
-    """The (rings, sectors) float64 Scan Context matrix of one (N, 3+) cloud."""
+    """The (rings, sectors) float64 Scan Context matrix of one (N, 3+) cloud of finite points."""
     scratch = scratch or _Scratch()
     cloud = np.asarray(cloud)
+    if cloud.ndim != 2 or cloud.shape[1] < 3:
+        raise VinebenchError(f"scan_context needs an (N, 3+) cloud of x, y, z[, ...], not shape "
+                             f"{cloud.shape}")
+    if not np.isfinite(cloud[:, :3]).all():
+        bad = int((~np.isfinite(cloud[:, :3]).all(axis=1)).sum())
+        raise VinebenchError(f"scan_context: {bad} of the cloud's {len(cloud)} points have a NaN or "
+                             "infinite coordinate; drop them first (vinebench.data.clouds.clean_cloud "
+                             "does, as every run does)")
     xyz = scratch("xyz", (3, len(cloud)))
     np.copyto(xyz, cloud[:, :3].T)
     x, y, z = _voxel_means(xyz, voxel or 0.0, scratch)

@@ -53,3 +53,25 @@ def test_bad_descriptors_are_refused():
         rank(np.zeros((2, 3), np.float32), np.zeros((2, 4), np.float32), "cosine", 1)
     with pytest.raises(VinebenchError, match="similarity"):
         rank(np.zeros((2, 3), np.float32), np.zeros((2, 3), np.float32), "manhattan", 1)
+
+
+def float64_ranking(db: np.ndarray, q: np.ndarray, similarity: str, k: int) -> np.ndarray:
+    db, q = db.astype(np.float64), q.astype(np.float64)
+    if similarity == "cosine":
+        db = db / np.linalg.norm(db, axis=1, keepdims=True)
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+        scores = q @ db.T
+    else:
+        scores = -((q[:, None, :] - db[None]) ** 2).sum(-1)
+    return np.argsort(-scores, axis=1, kind="stable")[:, :k]
+
+
+@pytest.mark.parametrize("similarity", ["euclidean", "cosine"])
+def test_rank_is_exact_for_descriptors_with_a_large_common_component(similarity):
+    # Non-normalised embeddings (GeM outputs are positive) share a large common part; float32
+    # scores of the raw vectors lose their neighbours to cancellation.
+    rng = np.random.default_rng(3)
+    db = (10.0 + 0.05 * rng.standard_normal((2000, 256))).astype(np.float32)
+    q = (10.0 + 0.05 * rng.standard_normal((300, 256))).astype(np.float32)
+    expect = float64_ranking(db, q, similarity, 25)
+    assert (rank(db, q, similarity, 25) == expect).all()

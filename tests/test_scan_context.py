@@ -76,6 +76,16 @@ def test_empty_and_far_clouds_give_zeros():
     assert not scan_context(cloud([polar(61.0, 10.0, 3.0)])).any()
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_cloud_with_nan_or_infinite_points_is_refused_clearly(bad):
+    points = cloud([polar(5.0, 10.0, 1.0), polar(7.0, 40.0, 1.0), polar(9.0, 80.0, 1.0)])
+    points[1, 0] = bad
+    with pytest.raises(VinebenchError, match="1 of the cloud's 3 points have a NaN or infinite"):
+        scan_context(points)
+    with pytest.raises(VinebenchError, match=r"\(N, 3\+\) cloud"):
+        scan_context(np.zeros(5, np.float32))
+
+
 def test_cell_keeps_only_the_first_500_points():
     low = [polar(31.0, 2.0, 0.0)] * 500  # ring 10, sector 0, height 2
     high = [polar(31.5, 3.0, 5.0)]       # same cell, height 7

@@ -15,19 +15,23 @@ SIMILARITIES = ("euclidean", "cosine")
 _CHUNK_BYTES = 64 << 20
 
 
-def _normalise(x: np.ndarray) -> np.ndarray:
+def _unit_rows(x: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit length, in float64; an all-zero row stays zero (its cosine similarity
+    is 0 with everything)."""
+    x = np.asarray(x, dtype=np.float64)
     norm = np.linalg.norm(x, axis=1, keepdims=True)
-    # An all-zero descriptor has cosine similarity 0 with everything.
     return x / np.where(norm > 0, norm, 1.0)
 
 
-def _scores(db: np.ndarray, q: np.ndarray, db_sq: np.ndarray | None) -> np.ndarray:
-    """Larger is better: cosine similarity, or the negative squared Euclidean distance less the
-    query's own squared norm (a per-row constant that does not change the order)."""
+def _centred(x: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(x, dtype=np.float64) - origin, dtype=np.float32)
+
+
+def _scores(db: np.ndarray, q: np.ndarray, db_bias: np.ndarray) -> np.ndarray:
+    """Larger is better: 2 q.d - bias(d), for centred float32 rows (see `rank`)."""
     s = q @ db.T
-    if db_sq is not None:
-        s *= 2.0
-        s -= db_sq[None, :]
+    s *= 2.0
+    s -= db_bias[None, :]
     return s
 
 
@@ -54,11 +58,13 @@ def top_k(scores: np.ndarray, k: int) -> np.ndarray:
 
 def rank(database: np.ndarray, queries: np.ndarray, similarity: str, k: int,
          progress: Callable[[int], None] | None = None) -> np.ndarray:
-    """Indices (len(queries), min(k, len(database))) of the best database rows for each query."""
+    """Indices (len(queries), min(k, len(database))) of the best database rows for each query.
+
+    Scores are float32 matrix products of rows prepared (normalised, centred) in float64.
+    """
     if similarity not in SIMILARITIES:
         raise VinebenchError(f"unknown similarity {similarity!r}; use one of {SIMILARITIES}")
-    db = np.ascontiguousarray(database, dtype=np.float32)
-    q = np.ascontiguousarray(queries, dtype=np.float32)
+    db, q = np.asarray(database), np.asarray(queries)
     if db.ndim != 2 or q.ndim != 2 or db.shape[1] != q.shape[1]:
         raise VinebenchError(f"descriptor shapes do not match: database {db.shape}, queries {q.shape}")
     if not (np.isfinite(db).all() and np.isfinite(q).all()):
@@ -67,16 +73,25 @@ def rank(database: np.ndarray, queries: np.ndarray, similarity: str, k: int,
     k = min(k, len(db))
     if len(q) == 0 or k == 0:
         return np.zeros((len(q), k), dtype=np.int64)
-    db_sq = None
+    # Both similarities become 2 q.d - bias(d) of rows centred on the database mean: the squared
+    # Euclidean distance less a per-query constant. Centring changes no distance, and keeps a
+    # component common to all descriptors from cancelling their differences in float32. For
+    # cosine the rows are unit vectors u (or zero), and 2 cos = |u_q|^2 + |u_d|^2 - |u_q - u_d|^2:
+    # a zero row's bias is one more than the others'.
     if similarity == "cosine":
-        db, q = _normalise(db), _normalise(q)
+        db64, prepare_rows = _unit_rows(db), _unit_rows
+        zero = (np.linalg.norm(db64, axis=1) == 0).astype(np.float64)
     else:
-        db_sq = np.einsum("ij,ij->i", db, db)
+        db64, prepare_rows = np.asarray(db, dtype=np.float64), np.asarray
+        zero = 0.0
+    origin = db64.mean(axis=0)
+    db = _centred(db64, origin)
+    bias = (np.einsum("ij,ij->i", db, db, dtype=np.float64) + zero).astype(np.float32)
     rows = max(1, _CHUNK_BYTES // (4 * len(db)))
     out = np.empty((len(q), k), dtype=np.int64)
     for start in range(0, len(q), rows):
-        chunk = q[start:start + rows]
-        out[start:start + len(chunk)] = top_k(_scores(db, chunk, db_sq), k)
+        chunk = _centred(prepare_rows(q[start:start + rows]), origin)
+        out[start:start + len(chunk)] = top_k(_scores(db, chunk, bias), k)
         if progress is not None:
             progress(len(chunk))
     return out
