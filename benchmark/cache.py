@@ -1,18 +1,24 @@
 """The descriptor cache: (method, config hash, weights hash, cloud content hash) -> descriptor.
 
-Re-scoring a method on data it has already seen needs no re-embedding. One SQLite file, written
-in small transactions, so a run killed midway keeps what it had embedded.
+Re-scoring a method on data it has already seen needs no re-embedding. The cloud hash is the
+checksum every scan read from a store is verified against, so a descriptor is only ever stored
+for, and served to, the points it was computed from. One SQLite file, written in small
+transactions, so a run killed midway keeps what it had embedded; a file that is not a readable
+database is set aside with a warning and the cache starts anew.
 """
 
 from __future__ import annotations
 
 import sqlite3
+import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from vinebench.paths import cache_dir
+from vinebench.errors import DataError
+from vinebench.paths import CACHE_ENV, cache_dir
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS descriptors (
@@ -26,10 +32,40 @@ CREATE TABLE IF NOT EXISTS descriptors (
 class DescriptorCache:
     def __init__(self, path: Path | None = None):
         self.path = Path(path) if path else cache_dir() / "descriptors.sqlite"
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, timeout=60)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute(_SCHEMA)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                self._db = self._connect()
+            except sqlite3.DatabaseError as exc:
+                self._set_aside(exc)
+                self._db = self._connect()
+        except (OSError, sqlite3.OperationalError) as exc:
+            raise DataError(f"the descriptor cache {self.path} cannot be opened ({exc}): set "
+                            f"{CACHE_ENV} to a folder you can write to, or pass --no-cache") from None
+
+    def _connect(self) -> sqlite3.Connection:
+        db = sqlite3.connect(self.path, timeout=60)
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute(_SCHEMA)
+            db.execute("SELECT COUNT(*) FROM descriptors LIMIT 1").fetchone()
+        except BaseException:
+            db.close()
+            raise
+        return db
+
+    def _set_aside(self, exc: Exception) -> None:
+        aside = self.path.with_name(f"{self.path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
+        self.path.replace(aside)
+        for suffix in ("-wal", "-shm"):
+            Path(f"{self.path}{suffix}").unlink(missing_ok=True)
+        print(f"vinebench: warning: the descriptor cache {self.path} is not a readable database "
+              f"({exc}); it was moved to {aside.name} and the cache starts anew",
+              file=sys.stderr, flush=True)
+
+    def _damaged(self, exc: sqlite3.DatabaseError) -> DataError:
+        return DataError(f"the descriptor cache {self.path} is damaged ({exc}): delete it (it is "
+                         "rebuilt as methods run again) or pass --no-cache")
 
     def get(self, key: tuple[str, str, str], clouds: Sequence[str], dim: int
             ) -> dict[str, tuple[np.ndarray, int]]:
@@ -39,9 +75,12 @@ class DescriptorCache:
         for start in range(0, len(clouds), 500):
             part = clouds[start:start + 500]
             marks = ",".join("?" * len(part))
-            rows = self._db.execute(
-                f"SELECT cloud, dropped, vec FROM descriptors WHERE method=? AND config=? AND "
-                f"weights=? AND cloud IN ({marks})", (*key, *part))
+            try:
+                rows = self._db.execute(
+                    f"SELECT cloud, dropped, vec FROM descriptors WHERE method=? AND config=? AND "
+                    f"weights=? AND cloud IN ({marks})", (*key, *part)).fetchall()
+            except sqlite3.DatabaseError as exc:
+                raise self._damaged(exc) from None
             for cloud, dropped, vec in rows:
                 arr = np.frombuffer(vec, dtype=np.float32)
                 if arr.size == dim:
@@ -49,11 +88,17 @@ class DescriptorCache:
         return found
 
     def put(self, key: tuple[str, str, str], items: Sequence[tuple[str, np.ndarray, int]]) -> None:
-        with self._db:
-            self._db.executemany(
-                "INSERT OR REPLACE INTO descriptors VALUES (?, ?, ?, ?, ?, ?)",
-                [(*key, cloud, int(dropped), np.ascontiguousarray(vec, np.float32).tobytes())
-                 for cloud, vec, dropped in items])
+        try:
+            with self._db:
+                self._db.executemany(
+                    "INSERT OR REPLACE INTO descriptors VALUES (?, ?, ?, ?, ?, ?)",
+                    [(*key, cloud, int(dropped), np.ascontiguousarray(vec, np.float32).tobytes())
+                     for cloud, vec, dropped in items])
+        except sqlite3.OperationalError as exc:
+            raise DataError(f"cannot write to the descriptor cache {self.path} ({exc}): free "
+                            "some space there, or pass --no-cache") from None
+        except sqlite3.DatabaseError as exc:
+            raise self._damaged(exc) from None
 
     def count(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM descriptors").fetchone()[0])

@@ -4,10 +4,23 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+import warnings
 
 from vinebench import __version__
-from vinebench.errors import VinebenchError
+from vinebench.errors import VinebenchError, file_system_error
+
+# Exit codes: 0 done; 1 done, but some cells failed (suite run); 2 an error, nothing written;
+# 3 done, but some inputs were skipped (`data ingest --keep-going`); 130 / 143 interrupted by
+# Ctrl-C / SIGTERM, nothing half-written kept.
+EXIT_ERROR = 2
+EXIT_SKIPPED = 3
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is: every clean-up on the way out runs."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,17 +35,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame) -> None:
+    raise Terminated()
+
+
+def _quiet_library_warnings() -> None:
+    """The numerical and deprecation chatter of numpy, torch and the other libraries is not for
+    the user of the command line: vinebench says what matters in its own messages."""
+    for category in (RuntimeWarning, UserWarning, FutureWarning, DeprecationWarning):
+        warnings.simplefilter("ignore", category)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _quiet_library_warnings()
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args) or 0)
     except VinebenchError as exc:
         print(f"vinebench: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
+    except BrokenPipeError:  # the reader of the output went away (`| head`): say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
+    except OSError as exc:
+        print(f"vinebench: error: {file_system_error(exc, 'go on')}", file=sys.stderr)
+        return EXIT_ERROR
+    except Terminated:
+        print("vinebench: terminated; nothing half-written was kept", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("vinebench: interrupted; nothing half-written was kept", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import errno
 from collections.abc import Iterable
 
 
@@ -23,6 +24,32 @@ class DataError(VinebenchError):
 
 class RecordError(VinebenchError):
     """A result record that is malformed or does not match its inputs."""
+
+
+class FileSystemError(VinebenchError):
+    """A file or folder that cannot be read or written (permissions, a full disk, ...)."""
+
+
+_FIXES = {
+    errno.ENOSPC: "free some space there or write somewhere else",
+    errno.EDQUOT: "free some space there or write somewhere else",
+    errno.EACCES: "pick a folder you may write to",
+    errno.EPERM: "pick a folder you may write to",
+    errno.EROFS: "the file system is read-only: pick another folder",
+    errno.ENOTDIR: "a file stands where a folder is needed: pick another path",
+    errno.EISDIR: "a folder stands where a file is needed: pick another path",
+    errno.EEXIST: "something already stands there: pick another path",
+    errno.ENOENT: "check the path",
+}
+
+
+def file_system_error(exc: OSError, action: str, path: object = None) -> FileSystemError:
+    """One line for an OSError: what could not be done to which path, why, and what to do."""
+    where = path if path is not None else exc.filename
+    why = exc.strerror or str(exc) or type(exc).__name__
+    fix = _FIXES.get(exc.errno or 0, "check the path and its permissions")
+    target = f"{action} {where}" if where is not None else action
+    return FileSystemError(f"cannot {target}: {why}; {fix}")
 
 
 def closest(name: str, known: Iterable[str], n: int = 3) -> str:

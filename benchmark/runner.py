@@ -11,7 +11,9 @@ from typing import Literal
 import numpy as np
 
 from vinebench import results
+from vinebench.atomic import check_writable
 from vinebench.cache import DescriptorCache
+from vinebench.checkpoints import check_checkpoint_file
 from vinebench.data.clouds import clean_cloud
 from vinebench.data.store import DatasetStore
 from vinebench.errors import RecordError, VinebenchError
@@ -19,6 +21,7 @@ from vinebench.eval.evaluate import Descriptors, Evaluation, Ranker, evaluate, n
 from vinebench.eval.ranking import rank
 from vinebench.hashing import config_hash
 from vinebench.methods.base import Learned, Method, MethodEntry, Reranking, device_of
+from vinebench.paths import writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.protocols.base import Protocol
 from vinebench.provenance import provenance
@@ -63,16 +66,17 @@ def open_data(data: Path | None, dataset: str, preset: Preset = PRESETS["default
 
 
 def run(opts: RunOptions) -> RunOutcome:
-    """Resolve the names, open the data, split it, embed the scans, evaluate, record, save."""
+    """Resolve the names, build the method, open the data, split it, embed the scans, evaluate,
+    record, save. Everything that can be checked without the data is checked first."""
     started = time.perf_counter()
     cell = resolve(opts)
-    store = open_data(opts.data, cell.protocol.dataset, opts.preset)
-    _check_dataset(cell.protocol, store)
-    path = results.record_path(opts.out, store.dataset, cell.protocol.name, opts.method)
+    path = results.record_path(opts.out, cell.protocol.dataset, cell.protocol.name, opts.method)
     existing = _existing(path, opts.overwrite)
     if existing is not None and opts.overwrite == "never":
         return RunOutcome(path, existing, reused=True)
     method = build(cell, opts)
+    store = open_data(opts.data, cell.protocol.dataset, opts.preset)
+    _check_dataset(cell.protocol, store)
     inputs = record_inputs(cell, method, store)
     if existing is not None:
         _check_reusable(path, existing, inputs)
@@ -137,6 +141,13 @@ def resolve(opts: RunOptions) -> Cell:
     entry = method_entry(name)
     protocol = get_protocol(opts.protocol)
     config = entry.config_for(variant, **_device_override(entry, opts.device))
+    if opts.weights is not None:
+        if not entry.meta.learned:
+            raise VinebenchError(f"method {name!r} is {entry.meta.kind} and takes no --weights")
+        check_checkpoint_file(opts.weights)
+    check_writable(opts.out, "--out")
+    if opts.cache:
+        writable_cache_dir()
     return Cell(name, variant, opts.method, entry, config, protocol)
 
 
@@ -150,10 +161,12 @@ def build(cell: Cell, opts: RunOptions) -> Method:
     """The seeded method, with its weights loaded when the run gives them."""
     _seed_everything(opts.seed)
     method = cell.entry.factory(cell.config)
-    if opts.weights is not None:
-        if not isinstance(method, Learned):
-            raise VinebenchError(f"method {cell.name!r} is {cell.entry.meta.kind} and takes no --weights")
-        method.load_weights(Path(opts.weights))
+    if isinstance(method, Learned):
+        if opts.weights is not None:
+            method.load_weights(Path(opts.weights))
+        if method.weights_hash is None:
+            raise VinebenchError(f"method {cell.name!r} has no trained weights: pass --weights "
+                                 "PATH with a checkpoint of the trained network")
     return method
 
 

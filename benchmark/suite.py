@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from vinebench.atomic import check_writable
 from vinebench.errors import UnknownNameError, VinebenchError, unknown_name
 from vinebench.progress import progress_bar
 from vinebench.registry import method_entry, parse_method_spec, protocol
@@ -64,6 +65,7 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
     from vinebench.runner import RunOptions, run
 
     suite = get_suite(name)
+    check_writable(out, "--out")
     stores = stores_by_dataset(data)
     datasets = {proto: protocol(proto).dataset for proto in suite.protocols}
     outcomes = []

@@ -20,16 +20,13 @@ from typing import Any
 
 import numpy as np
 
+from vinebench.checkpoints import WeightsError, read_checkpoint, state_dict_of
 from vinebench.errors import VinebenchError
 from vinebench.methods.base import MethodEntry, MethodMeta, Progress
 
 PREPROCESSING = {"drop_zero": True, "max_range": 60.0, "normalise": True, "scale": 60.0,
                  "quantization_size": 0.01}
 DEFAULTS = {"device": "auto", "batch_size": 8, "threads": None, **PREPROCESSING}
-
-
-class WeightsError(VinebenchError):
-    """A checkpoint that cannot be read or does not fit the network."""
 
 
 class UntrainedError(VinebenchError):
@@ -79,7 +76,7 @@ class SparseNetMethod:
         Nothing is loaded unless every parameter fits. Afterwards `weights_hash` is a hash of the
         loaded tensors.
         """
-        fitted = self._fit(_unwrap(state, source), source)
+        fitted = self._fit(state_dict_of(state, source), source)
         self.net.load_state_dict(fitted, strict=True)
         self.net.eval()
         self.weights_hash = _state_hash(fitted)
@@ -113,21 +110,10 @@ class SparseNetMethod:
     def load_weights(self, path: Path | str) -> None:
         """Load a checkpoint file (torch.load with weights_only=True): a raw state dict, or a dict
         holding one under 'model' or 'state_dict'. `weights_hash` becomes the file's hash."""
-        import torch
-
         from vinebench.hashing import file_hash
 
         path = Path(path)
-        if not path.is_file():
-            raise WeightsError(f"weights file {path} does not exist")
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # unpickling errors come in many types
-            text = str(exc).strip()
-            first = text.splitlines()[0] if text else type(exc).__name__
-            raise WeightsError(f"cannot read weights file {path} as a checkpoint of tensors: "
-                               f"{first}") from None
-        self.load_state_dict(state, source=f"weights file {path}")
+        self.load_state_dict(read_checkpoint(path), source=f"weights file {path}")
         self.weights_hash = file_hash(path)
         self.weights_path = path
 
@@ -163,20 +149,6 @@ class SparseNetMethod:
 def _squeezable(a, b) -> bool:
     """Shapes that differ only by axes of size 1."""
     return [d for d in a if d != 1] == [d for d in b if d != 1]
-
-
-def _unwrap(state: Any, source: str) -> Mapping[str, Any]:
-    if isinstance(state, Mapping):
-        for key in ("model", "state_dict", "model_state_dict"):
-            if key in state and isinstance(state[key], Mapping):
-                state = state[key]
-                break
-    if not isinstance(state, Mapping):
-        raise WeightsError(f"{source} holds a {type(state).__name__}, not a state dict")
-    keys = list(state)
-    if keys and all(isinstance(k, str) and k.startswith("module.") for k in keys):
-        state = {k[len("module."):]: v for k, v in state.items()}  # saved from DataParallel
-    return state
 
 
 def _state_hash(state: Mapping[str, Any]) -> str:

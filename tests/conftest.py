@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vinebench.data.store import RunData, write_store
+from vinebench.data.store_write import RunData, write_store
 from vinebench.sites import TEMPO_ZONE_CENTRES
 
 

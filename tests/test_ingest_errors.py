@@ -92,7 +92,7 @@ def test_keep_going_ingests_the_rest_and_lists_what_was_skipped(trellis, capsys)
     bad = write_recording(trellis / "run2.bag", "ros1", "livox", t0_ns=T0 + 3600 * 10**9)
     _truncate(bad.path, 0.5)
     rc, out, err = ingest(capsys, trellis, *TEMPO, "--out", trellis.parent / "s", "--keep-going")
-    assert rc == 0, err
+    assert rc == 3, err  # done, but not everything: scripts can tell
     assert "skipped" in out and str(bad.path) in out and "its index" in out
     assert "ingested 1 run(s)" in out
     t = DatasetStore.open(trellis.parent / "s").table
@@ -100,7 +100,7 @@ def test_keep_going_ingests_the_rest_and_lists_what_was_skipped(trellis, capsys)
     rc = main(["data", "ingest", str(trellis), *TEMPO, "--out", str(trellis.parent / "s2"),
                "--keep-going", "--quiet", "--json"])
     rep = json.loads(capsys.readouterr().out)
-    assert rc == 0 and rep["runs"] == 1 and rep["skipped"] == 1
+    assert rc == 3 and rep["runs"] == 1 and rep["skipped"] == 1
     skipped = [i for i in rep["inputs"] if i["error"]]
     assert skipped[0]["input"] == str(bad.path) and "truncated" in skipped[0]["error"]
     assert good.path.name == "run1"

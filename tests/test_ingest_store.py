@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 
 from vinebench.data.ingest import CloudSpill
-from vinebench.data.store import DatasetStore, RunData, write_store
+from vinebench.data.store import DatasetStore
+from vinebench.data.store_write import RunData, write_store
 
 
 def _rows(n, run="run1"):

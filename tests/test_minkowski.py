@@ -147,7 +147,7 @@ def test_a_checkpoint_that_does_not_fit_names_the_first_mismatch(tmp_path):
         m.load_weights(other)
     junk = tmp_path / "junk.pth"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(VinebenchError, match="cannot read weights file"):
+    with pytest.raises(VinebenchError, match="is not a PyTorch checkpoint"):
         m.load_weights(junk)
     with pytest.raises(VinebenchError, match="does not exist"):
         m.load_weights(tmp_path / "absent.pth")

@@ -5,7 +5,8 @@ import pandas as pd
 import pytest
 
 from conftest import cloud_at, make_store, scan_rows
-from vinebench.data.store import DatasetStore, RunData, write_store
+from vinebench.data.store import DatasetStore
+from vinebench.data.store_write import RunData, write_store
 from vinebench.errors import DataError
 
 

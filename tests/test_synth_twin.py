@@ -243,7 +243,7 @@ def test_generate_refuses_a_non_empty_out_and_cleans_up_on_failure(tmp_path, mon
 def _fake(calls: list, delay: float = 0.0, fail: list | None = None):
     import pandas as pd
 
-    from vinebench.data.store import RunData, write_store
+    from vinebench.data.store_write import RunData, write_store
     from vinebench.synth import build
 
     def fake(dataset, out, preset="default", seed=0, **kw):

@@ -15,7 +15,8 @@ from pathlib import Path
 def register(sub) -> None:
     parser = sub.add_parser("data", help="ingest real data into a dataset store, or describe one",
                             description="Dataset stores: `data ingest` writes one from ROS bags or "
-                                        "CSV exports, `data info` describes one.")
+                                        "CSV exports, `data synth` a synthetic twin, `data info` "
+                                        "describes one and `data verify` checks it.")
     commands = parser.add_subparsers(dest="data_command", required=True, metavar="SUBCOMMAND")
     for add in SUBCOMMANDS:
         add(commands)
@@ -48,7 +49,7 @@ def _add_ingest(commands) -> None:
                    help="the NavSatFix topic (default: found by message type)")
     p.add_argument("--keep-going", action="store_true",
                    help="skip inputs that cannot be read (listed in the summary) instead of "
-                        "stopping at the first")
+                        "stopping at the first; the exit code is then 3 when any was skipped")
     p.add_argument("--mapping", type=Path, default=None, metavar="FILE",
                    help="JSON/YAML file of name -> campaign/date/month/run/section/site overrides")
     p.add_argument("--max-gap", type=float, default=DEFAULT_MAX_GAP, metavar="S",
@@ -72,7 +73,19 @@ def _add_synth(commands) -> None:
     add_synth_parser(commands)
 
 
-SUBCOMMANDS = [_add_ingest, _add_info, _add_synth]
+def _add_verify(commands) -> None:
+    p = commands.add_parser(
+        "verify", help="check every file and scan of a store against its checksums",
+        description="Check store.json, the index against the store's fingerprint, and every scan "
+                    "file and scan against the sizes and checksums the index records; list every "
+                    "damaged file. Exit code 0: intact; 1: damaged.")
+    p.add_argument("store", type=Path, metavar="STORE")
+    p.add_argument("--json", action="store_true", help="print JSON (`ok`, `damaged`, ...)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_verify)
+
+
+SUBCOMMANDS = [_add_ingest, _add_info, _add_synth, _add_verify]
 
 
 def run_ingest(args: argparse.Namespace) -> int:
@@ -88,6 +101,10 @@ def run_ingest(args: argparse.Namespace) -> int:
         _print_report(exc.report, args.json, summary_text)
         raise
     _print_report(report, args.json, summary_text)
+    if report.skipped:
+        from vinebench.cli import EXIT_SKIPPED
+
+        return EXIT_SKIPPED
     return 0
 
 
@@ -106,3 +123,11 @@ def run_info(args: argparse.Namespace) -> int:
     info = store_info(DatasetStore.open(args.store))
     print(json.dumps(info, indent=2) if args.json else info_text(info))
     return 0
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    from vinebench.data.verify import verification_text, verify_store
+
+    result = verify_store(args.store, quiet=args.quiet or args.json)
+    print(json.dumps(result.to_dict(), indent=2) if args.json else verification_text(result))
+    return 0 if result.ok else 1

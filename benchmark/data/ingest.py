@@ -12,26 +12,27 @@ from __future__ import annotations
 import shutil
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from vinebench.data.discover import discover
 from vinebench.data.gnss import check_zone, zone_of
 from vinebench.data.ingest_report import IngestFailed, IngestReport, SourceReport, short_name
 from vinebench.data.naming import (Mapping, Names, apply_mapping, complete, load_mapping,
                                    parse_path, recording_name)
 from vinebench.data.pointcloud2 import clean_points
 from vinebench.data.sampling import DEFAULT_MAX_GAP, plan_run
-from vinebench.data.discover import discover
 from vinebench.data.sources import BagSource
-from vinebench.data.store import STORE_FILE, DatasetStore, RunData, run_key, write_store
+from vinebench.data.store import STORE_FILE, DatasetStore, run_key
+from vinebench.data.store_write import RunData, write_store, writing
 from vinebench.errors import DataError
 from vinebench.progress import progress_bar
 from vinebench.sites import BLT_SITE_OF_ZONE, DATASETS, SAMPLING_STEP, SENSORS, SITE_ZONES
-
+from vinebench.tempdirs import make_temp_dir
 
 
 class CloudSpill(Sequence):
@@ -104,7 +105,7 @@ def ingest(paths: Sequence[Path | str], dataset: str, sensor: str, out: Path | s
         raise DataError("no input given: pass bags, bag folders or CSV exports to ingest")
     mapping = mapping if isinstance(mapping, Mapping) else load_mapping(mapping)
     out = Path(out)
-    old = _open_existing(out, dataset)
+    _check_out(out)
     report = IngestReport(str(out), dataset, sensor, step)
 
     def fail(rep: SourceReport, exc: DataError) -> None:
@@ -117,14 +118,42 @@ def ingest(paths: Sequence[Path | str], dataset: str, sensor: str, out: Path | s
     sources, problems = discover([Path(p) for p in paths])
     for path, why in problems:
         fail(SourceReport(path), DataError(f"{path} {why}"))
+    settings = _Settings(dataset, sensor, step, max_gap, lidar_topic, gnss_topic, mapping, quiet,
+                         synthetic, keep_going)
+    with writing(out):
+        old = _open_existing(out, dataset, synthetic)
+        report.scans_in_store = 0 if old is None else len(old.table)
+        _ingest_sources(sources, old, out, settings, report, fail)
+    report.seconds = time.perf_counter() - t0
+    return report
 
+
+@dataclass(frozen=True)
+class _Settings:
+    dataset: str
+    sensor: str
+    step: float
+    max_gap: float
+    lidar_topic: str | None
+    gnss_topic: str | None
+    mapping: Mapping
+    quiet: bool
+    synthetic: bool
+    keep_going: bool
+
+
+def _ingest_sources(sources: list, old: DatasetStore | None, out: Path, s: _Settings,
+                    report: IngestReport, fail: Callable[[SourceReport, DataError], None]) -> None:
+    """Name, place, sample and decode every source, and write them as runs of the store (the
+    caller holds the store's lock)."""
+    dataset, sensor, step, max_gap, quiet = s.dataset, s.sensor, s.step, s.max_gap, s.quiet
     planned: list[_Planned] = []
     for src in sources:
         rep = SourceReport(src.name, storage=src.storage)
         try:
-            probe = src.probe(sensor, lidar_topic, gnss_topic)
+            probe = src.probe(sensor, s.lidar_topic, s.gnss_topic)
             rep.lidar_topic, rep.gnss_topic = probe.lidar_topic, probe.gnss_topic
-            names = apply_mapping(parse_path(src.target), src.target, mapping)
+            names = apply_mapping(parse_path(src.target), src.target, s.mapping)
             start_s = probe.start_ns / 1e9 if probe.start_ns else None
             names = complete(names, dataset, start_s, src.name)
             if names.site is None:
@@ -147,7 +176,7 @@ def ingest(paths: Sequence[Path | str], dataset: str, sensor: str, out: Path | s
         return {"made_by": "vinebench data ingest", "dataset": dataset,
                 "runs": {**old_runs, **runs_meta}}
 
-    spill_root = Path(tempfile.mkdtemp(prefix="vinebench-ingest-"))
+    spill_root = make_temp_dir(None, "vinebench-ingest-")
 
     def runs() -> Iterator[RunData]:
         for p in planned:
@@ -186,19 +215,17 @@ def ingest(paths: Sequence[Path | str], dataset: str, sensor: str, out: Path | s
     try:
         if not planned:
             raise IngestFailed(_nothing_message(report), report)
-        store = write_store(out, dataset, runs(), synthetic=synthetic, source=source_meta)
+        store = write_store(out, dataset, runs(), synthetic=s.synthetic, source=source_meta)
     except DataError as exc:
         if isinstance(exc, IngestFailed):
             raise
-        if not report.ingested and keep_going:
+        if not report.ingested and s.keep_going:
             raise IngestFailed(_nothing_message(report), report) from None
         raise
     finally:
         shutil.rmtree(spill_root, ignore_errors=True)
     report.scans_in_store = len(store.table)
     report.fingerprint = store.fingerprint
-    report.seconds = time.perf_counter() - t0
-    return report
 
 
 def _nothing_message(report: IngestReport) -> str:
@@ -207,18 +234,25 @@ def _nothing_message(report: IngestReport) -> str:
             "the store is unchanged")
 
 
-def _open_existing(out: Path, dataset: str) -> DatasetStore | None:
+def _check_out(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise DataError(f"--out {out} is a file, not a folder: pass a folder for the store")
+    if not (out / STORE_FILE).is_file() and out.is_dir() and any(
+            p for p in out.iterdir() if not p.name.startswith(".")):
+        raise DataError(f"--out {out} is a folder with other files in it, not a dataset "
+                        "store: pass a new or empty folder, or an existing store")
+
+
+def _open_existing(out: Path, dataset: str, synthetic: bool) -> DatasetStore | None:
     if not (out / STORE_FILE).is_file():
-        if out.is_dir() and any(p for p in out.iterdir() if not p.name.startswith(".")):
-            raise DataError(f"--out {out} is a folder with other files in it, not a dataset "
-                            "store: pass a new or empty folder, or an existing store")
         return None
     store = DatasetStore.open(out)
     if store.dataset != dataset:
         raise DataError(f"store {out} holds dataset {store.dataset!r}, not {dataset!r}: use "
                         "another --out folder")
+    if store.synthetic and not synthetic:
+        raise DataError(f"store {out} is a synthetic twin (made by `vinebench data synth`); real "
+                        "data must not be mixed into it: pass a new folder as --out")
     return store
 
 

@@ -12,23 +12,26 @@ next builder. Nothing but a renamed, complete folder is ever opened as a twin.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import shutil
-import tempfile
+import signal
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 
+from vinebench.atomic import as_umask_allows
 from vinebench.data.store import STORE_FILE, DatasetStore
-from vinebench.errors import DataError, VinebenchError
-from vinebench.paths import cache_dir
+from vinebench.errors import DataError, VinebenchError, file_system_error
+from vinebench.locks import exclusive
+from vinebench.paths import cache_dir, writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.sites import DATASETS, SENSORS
 from vinebench.synth.campaigns import campaigns
 from vinebench.synth.presets import Preset, preset as get_preset
+from vinebench.tempdirs import make_temp_dir
 
 GENERATOR = "vinebench.synth"
 # Bump whenever a change alters the bags or scans a preset and seed produce (it keys the cache).
@@ -52,12 +55,17 @@ def _workers(requested: int | None) -> int:
 def _mp_context():
     """fork where it is safe (Linux, and this process has not started Open3D's threads), which
     also works from scripts without a __main__ guard; spawn otherwise."""
-    import multiprocessing as mp
     import sys
 
     if sys.platform.startswith("linux") and "open3d" not in sys.modules:
-        return mp.get_context("fork")
-    return mp.get_context("spawn")
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C and SIGTERM to the main process, which stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def simulate_campaigns(dataset: str, root: Path, preset: Preset, seed: int = 0,
@@ -76,11 +84,21 @@ def simulate_campaigns(dataset: str, root: Path, preset: Preset, seed: int = 0,
             yield i, [asdict(r) for r in write_campaign(dataset, i, preset, seed, str(root), 0)]
         return
     # Each worker uses one Embree thread; campaigns are independent tasks.
-    with ProcessPoolExecutor(n, mp_context=_mp_context()) as pool:
+    pool = ProcessPoolExecutor(n, mp_context=_mp_context(), initializer=_worker_init)
+    try:
         futures = {pool.submit(write_campaign, dataset, i, preset, seed, str(root), 1): i
                    for i in todo}
         for fut in as_completed(futures):
             yield futures[fut], [asdict(r) for r in fut.result()]
+    except BaseException:
+        # Interrupted (Ctrl-C, SIGTERM) or failed: stop the workers now rather than let them
+        # finish their campaigns.
+        pool.shutdown(wait=False, cancel_futures=True)
+        for child in multiprocessing.active_children():
+            child.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True)
 
 
 def _mapping_for(root: Path, written: list[dict]):
@@ -123,13 +141,10 @@ def ingest_bags(dataset: str, bag_root: Path, store_root: Path, written: list[di
 def _stamp_source(store_root: Path, source: dict) -> None:
     """Record what generated the store in its store.json (the fingerprint covers the scans and
     index only, so it is unchanged)."""
-    from vinebench.atomic import atomic_write_text
+    from vinebench.data.store_write import update_meta
 
-    meta_path = store_root / STORE_FILE
-    meta = json.loads(meta_path.read_text())
-    meta["source"] = {**source, "ingest": meta.get("source", {})}
-    meta["synthetic"] = True
-    atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
+    update_meta(store_root, lambda meta: {**meta, "synthetic": True,
+                                          "source": {**source, "ingest": meta.get("source", {})}})
 
 
 def source_info(dataset: str, p: Preset, seed: int) -> dict:
@@ -201,8 +216,7 @@ def generate(dataset: str, out: Path | str, preset: Preset | str = "default", se
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise VinebenchError(f"--out {out} exists and is not empty: pass a new folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.synth-", dir=out.parent))
+    tmp = _build_folder(out.parent, f".{out.name}.synth-")
     try:
         build(dataset, tmp, p, seed, workers=workers, quiet=quiet, keep_bags=keep_bags,
               only=only)
@@ -218,17 +232,16 @@ def cache_key(dataset: str, p: Preset, seed: int) -> str:
     return f"{dataset}-{p.name}-v{GENERATOR_VERSION}-seed{int(seed)}"
 
 
-@contextmanager
-def _locked(path: Path):
-    import fcntl
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
+def _build_folder(parent: Path, prefix: str) -> Path:
+    """A temporary folder to build a twin in, beside where it will be renamed to (leftovers of
+    killed builds are removed first), with the permissions the umask gives."""
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = make_temp_dir(parent, prefix)
+    except OSError as exc:
+        raise file_system_error(exc, "write the synthetic twin into", parent) from None
+    as_umask_allows(tmp, directory=True)
+    return tmp
 
 
 def _valid(target: Path, dataset: str, p: Preset, seed: int) -> bool:
@@ -252,14 +265,16 @@ def default_store(dataset: str, preset: Preset | str = "default", seed: int = 0)
     target = base / key
     if _valid(target, dataset, p, seed):
         return DatasetStore.open(target)
-    with _locked(base / f".{key}.lock"):
+    writable_cache_dir()  # the twin is built there: refuse an unwritable cache before any work
+    base.mkdir(parents=True, exist_ok=True)
+    with exclusive(base / f".{key}.lock", f"the {dataset} twin that another process is building"):
         if _valid(target, dataset, p, seed):  # a concurrent builder finished meanwhile
             return DatasetStore.open(target)
         for stale in base.glob(f".{key}.build-*"):   # an interrupted build's leftovers
             shutil.rmtree(stale, ignore_errors=True)
         if target.exists():                          # not a complete twin of this key
             shutil.rmtree(target)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.build-", dir=base))
+        tmp = _build_folder(base, f".{key}.build-")
         try:
             import sys
 

@@ -1,0 +1,263 @@
+"""Writing a dataset store: runs streamed into content-named scan files, then one commit.
+
+Every write holds the store's lock (`writing`), so writers take turns: a second ingest into the
+same store waits for the first and then adds its runs to what the first committed. Files are
+written under new, content-named paths and store.json is replaced in one rename (the commit), so a
+reader sees the store before or after a write, never in between. After a commit the writer removes
+what the new version no longer names (older indexes, replaced scan files, and the temporary files
+of writers that were killed); readers of an older version keep their files open, so they are not
+disturbed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vinebench.atomic import TMP_MARK, as_umask_allows, atomic_write_bytes, atomic_write_text
+from vinebench.data.store import (INDEX_COLUMNS, LOCK_FILE, NPY_HEADER_SIZE, RUN_KEY_COLUMNS,
+                                  STORE_FILE, STORE_SCHEMA, DatasetStore, fingerprint_of,
+                                  read_index, run_key)
+from vinebench.errors import DataError, file_system_error
+from vinebench.hashing import array_hash
+from vinebench.locks import exclusive, holding
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One run to write: its scans' metadata rows (INDEX_COLUMNS minus the storage ones) and clouds."""
+
+    rows: pd.DataFrame
+    clouds: Sequence[np.ndarray]
+
+
+@contextmanager
+def writing(root: Path | str) -> Iterator[Path]:
+    """Hold the writer lock of the store at `root` for the block (the folder is made if absent;
+    if the block commits nothing into a store it made, the folder is removed again)."""
+    root = Path(root)
+    lock = root / LOCK_FILE
+    if holding(lock):
+        with exclusive(lock, ""):
+            yield root
+        return
+    created = [p for p in (root, *root.parents) if not p.exists()][::-1]
+    try:
+        with ExitStack() as stack:
+            try:
+                root.mkdir(parents=True, exist_ok=True)
+                stack.enter_context(exclusive(lock, f"store {root}, which another process is "
+                                                    "writing"))
+            except OSError as exc:
+                raise file_system_error(exc, "write into the dataset store folder", root) from None
+            try:
+                yield root
+            finally:
+                if created and not (root / STORE_FILE).exists():
+                    lock.unlink(missing_ok=True)
+    finally:
+        _remove_created(created, root)
+
+
+def _remove_created(created: list[Path], root: Path) -> None:
+    """Remove the folders `writing` made for a store that holds nothing committed."""
+    if created and not (root / STORE_FILE).exists():
+        for path in [root / "scans", *reversed(created)]:
+            try:
+                path.rmdir()
+            except OSError:
+                pass
+
+
+def write_store(root: Path | str, dataset: str, runs: Iterable[RunData], *, synthetic: bool = False,
+                source: dict | Callable[[], dict] | None = None) -> DatasetStore:
+    """Add runs to the store at `root` (created if absent); a run already there is replaced whole.
+
+    `runs` may be a generator and each run's `clouds` a lazy sequence: runs are written one at a
+    time and clouds are streamed to disk, so memory does not grow with the data. `source` (what the
+    data was made from) may be a callable, asked after the last run was written. If anything fails
+    (or the write is interrupted) the files this call wrote are removed and the store is as before.
+    """
+    root = Path(root)
+    with writing(root):
+        written: list[Path] = []
+        try:
+            index_name, paths = _write_version(root, dataset, runs, synthetic, source, written)
+        except OSError as exc:
+            _remove(written)
+            raise file_system_error(exc, "write into the dataset store", root) from None
+        except BaseException:
+            _remove(written)
+            raise
+        _collect_garbage(root, index_name, paths)
+    return DatasetStore.open(root)
+
+
+def _write_version(root: Path, dataset: str, runs: Iterable[RunData], synthetic: bool,
+                   source: dict | Callable[[], dict] | None, written: list[Path]
+                   ) -> tuple[str, set[str]]:
+    """Write the runs and commit the new version; returns its index name and scan files."""
+    (root / "scans").mkdir(exist_ok=True)
+    old_table = None
+    old_meta: dict = {}
+    if (root / STORE_FILE).is_file():
+        old_meta, old_table = read_index(root)
+        if old_meta["dataset"] != dataset:
+            raise DataError(f"store {root} holds dataset {old_meta['dataset']!r}, not {dataset!r}: "
+                            "use another --out folder")
+    new_tables = []
+    for run in runs:
+        table, fresh = _write_run(root, dataset, run)
+        new_tables.append(table)
+        if fresh is not None:
+            written.append(fresh)
+    if not new_tables:
+        raise DataError(f"nothing to write into {root}: no run has any scan left")
+    new = pd.concat(new_tables, ignore_index=True)
+    if old_table is not None:
+        replaced = set(new["path"].map(_run_of_path))
+        keep = old_table[~old_table["path"].map(_run_of_path).isin(replaced)]
+        new = pd.concat([keep, new], ignore_index=True)
+    new = new.sort_values(["site", "section", "campaign", "run", "sensor", "timestamp"],
+                          kind="stable").reset_index(drop=True)
+    if new["scan_id"].duplicated().any():
+        dup = new.loc[new["scan_id"].duplicated(), "scan_id"].iloc[0]
+        raise DataError(f"scan id {dup!r} occurs twice in {root}: each scan needs its own id")
+    index_bytes = new[list(INDEX_COLUMNS)].to_csv(index=False).encode()
+    fingerprint = fingerprint_of(index_bytes)
+    index_name = f"index-{fingerprint[:16]}.csv"
+    if not (root / index_name).exists():
+        written.append(root / index_name)
+    atomic_write_bytes(root / index_name, index_bytes)
+    if callable(source):
+        source = source()
+    meta = {
+        "schema": STORE_SCHEMA,
+        "dataset": dataset,
+        "fingerprint": fingerprint,
+        "index": index_name,
+        "synthetic": bool(synthetic or old_meta.get("synthetic", False)),
+        "scans": int(len(new)),
+        "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "source": source if source is not None else old_meta.get("source", {}),
+    }
+    atomic_write_text(root / STORE_FILE, json.dumps(meta, indent=2) + "\n")  # the commit
+    return index_name, set(new["path"])
+
+
+def update_meta(root: Path | str, change: Callable[[dict], dict]) -> None:
+    """Replace store.json by `change(store.json)`, under the writer lock. What `change` may touch
+    is what the fingerprint does not cover (source, synthetic); the rest is kept."""
+    root = Path(root)
+    with writing(root):
+        meta, _ = read_index(root)
+        fixed = {k: meta[k] for k in ("schema", "dataset", "fingerprint", "index", "scans")}
+        atomic_write_text(root / STORE_FILE, json.dumps({**change(dict(meta)), **fixed},
+                                                         indent=2) + "\n")
+
+
+def _remove(paths: list[Path]) -> None:
+    for path in paths:
+        path.unlink(missing_ok=True)
+
+
+def _run_of_path(rel: str) -> str:
+    return Path(rel).stem.rsplit("-", 1)[0]
+
+
+def npy_header(rows: int) -> bytes:
+    """A .npy (version 1.0) header for a C-order float32 (rows, 4) array, always 128 bytes, so
+    the data can be streamed before its length is known."""
+    text = "{'descr': '<f4', 'fortran_order': False, 'shape': (%d, 4), }" % rows
+    body = NPY_HEADER_SIZE - 10
+    return b"\x93NUMPY\x01\x00" + struct.pack("<H", body) + (text.ljust(body - 1) + "\n").encode()
+
+
+def _as_xyzi(cloud) -> np.ndarray:
+    c = np.asarray(cloud, dtype=np.float32)
+    if c.ndim != 2:
+        c = c.reshape(len(c), -1) if c.size else np.zeros((len(c), 4), np.float32)
+    c = c[:, :4]
+    if c.shape[1] < 4:
+        c = np.pad(c, ((0, 0), (0, 4 - c.shape[1])))
+    return np.ascontiguousarray(c, dtype="<f4")
+
+
+def _write_run(root: Path, dataset: str, run: RunData) -> tuple[pd.DataFrame, Path | None]:
+    """Stream one run's clouds into scans/<run>-<hash>.npy; returns its index rows and the file
+    when this call created it (None when identical content was already there)."""
+    rows = run.rows.reset_index(drop=True).copy()
+    if len(rows) != len(run.clouds):
+        raise ValueError(f"{len(rows)} rows but {len(run.clouds)} clouds")
+    keys = {tuple(r) for r in rows[list(RUN_KEY_COLUMNS)].itertuples(index=False)}
+    if len(keys) != 1:
+        raise ValueError(f"a run must have one (site, section, campaign, run, sensor), got {keys}")
+    name = run_key(*keys.pop())
+    counts: list[int] = []
+    shas: list[str] = []
+    content = hashlib.blake2b(digest_size=8)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{name}{TMP_MARK}", suffix=".npy", dir=root / "scans")
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(b"\0" * NPY_HEADER_SIZE)
+            for cloud in run.clouds:
+                c = _as_xyzi(cloud)
+                sha = array_hash(c)
+                counts.append(len(c))
+                shas.append(sha)
+                content.update(f"{sha}:{len(c)};".encode())
+                if c.size:
+                    f.write(memoryview(c).cast("B"))
+            f.seek(0)
+            f.write(npy_header(int(sum(counts))))
+            f.flush()
+            os.fsync(f.fileno())
+        rel = f"scans/{name}-{content.hexdigest()}.npy"
+        target = root / rel
+        fresh = None
+        if target.exists():
+            tmp.unlink()
+        else:
+            as_umask_allows(tmp)
+            os.replace(tmp, target)
+            fresh = target
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    counts_arr = np.asarray(counts, dtype=np.int64)
+    rows["dataset"] = dataset
+    rows["path"] = rel
+    rows["start"] = np.concatenate([[0], np.cumsum(counts_arr)[:-1]]).astype(np.int64)
+    rows["count"] = counts_arr
+    rows["sha"] = shas
+    missing = [c for c in INDEX_COLUMNS if c not in rows.columns]
+    if missing:
+        if fresh is not None:
+            fresh.unlink(missing_ok=True)
+        raise ValueError(f"run {name} rows lack columns {missing}")
+    return rows[list(INDEX_COLUMNS)], fresh
+
+
+def _collect_garbage(root: Path, index_name: str, paths: set[str]) -> None:
+    """Remove what the committed version does not name, and the temporary files of writers that
+    were killed (the lock is held, so no other writer is at work)."""
+    for f in root.glob("index-*.csv"):
+        if f.name != index_name:
+            f.unlink(missing_ok=True)
+    for f in root.glob(f".*{TMP_MARK}*"):
+        f.unlink(missing_ok=True)
+    for f in (root / "scans").iterdir():
+        if f"scans/{f.name}" not in paths:
+            f.unlink(missing_ok=True)
