@@ -23,6 +23,9 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, handled as Ctrl-C is: every clean-up on the way out runs."""
 
 
+_terminated = False  # set by SIGTERM: whatever exception it turns into on the way out
+
+
 def build_parser() -> argparse.ArgumentParser:
     from vinebench.commands import MODULES
 
@@ -36,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _terminate(signum, frame) -> None:
+    global _terminated
+    _terminated = True
     raise Terminated()
 
 
@@ -50,26 +55,35 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _quiet_library_warnings()
+    global _terminated
+    _terminated = False
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return int(args.func(args) or 0)
-    except VinebenchError as exc:
-        print(f"vinebench: error: {exc}", file=sys.stderr)
-        return EXIT_ERROR
-    except BrokenPipeError:  # the reader of the output went away (`| head`): say nothing more
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 128 + signal.SIGPIPE
-    except OSError as exc:
-        print(f"vinebench: error: {file_system_error(exc, 'go on')}", file=sys.stderr)
-        return EXIT_ERROR
-    except Terminated:
-        print("vinebench: terminated; nothing half-written was kept", file=sys.stderr)
-        return 128 + signal.SIGTERM
-    except KeyboardInterrupt:
-        print("vinebench: interrupted; nothing half-written was kept", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, Exception) as exc:
+        return _report(exc)
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _report(exc: BaseException) -> int:
+    """One line on stderr for what ended the command, and its exit code."""
+    if _terminated:  # a signal inside a library's import may reach here as another exception
+        print("vinebench: terminated; nothing half-written was kept", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    if isinstance(exc, KeyboardInterrupt):
+        print("vinebench: interrupted; nothing half-written was kept", file=sys.stderr)
+        return 130
+    if isinstance(exc, VinebenchError):
+        print(f"vinebench: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    if isinstance(exc, BrokenPipeError):  # the reader of the output went away (`| head`)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
+    if isinstance(exc, OSError):
+        print(f"vinebench: error: {file_system_error(exc, 'go on')}", file=sys.stderr)
+        return EXIT_ERROR
+    raise exc
 
 
 if __name__ == "__main__":

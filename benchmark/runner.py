@@ -46,6 +46,7 @@ class RunOptions:
     weights: Path | None = None
     device: str | None = None
     preset: Preset = PRESETS["default"]
+    verify: bool = True  # check every scan read against its checksum (off only to time the check)
 
 
 @dataclass(frozen=True)
@@ -55,14 +56,15 @@ class RunOutcome:
     reused: bool
 
 
-def open_data(data: Path | None, dataset: str, preset: Preset = PRESETS["default"]) -> DatasetStore:
+def open_data(data: Path | None, dataset: str, preset: Preset = PRESETS["default"],
+              verify: bool = True) -> DatasetStore:
     """The store at `data`, or else the synthetic twin of `dataset` at `preset` (built once into
     the cache folder; see vinebench.synth)."""
     if data is not None:
-        return DatasetStore.open(data)
+        return DatasetStore.open(data, verify=verify)
     from vinebench.synth import default_store
 
-    return default_store(dataset, preset)
+    return default_store(dataset, preset, verify=verify)
 
 
 def run(opts: RunOptions) -> RunOutcome:
@@ -75,7 +77,7 @@ def run(opts: RunOptions) -> RunOutcome:
     if existing is not None and opts.overwrite == "never":
         return RunOutcome(path, existing, reused=True)
     method = build(cell, opts)
-    store = open_data(opts.data, cell.protocol.dataset, opts.preset)
+    store = open_data(opts.data, cell.protocol.dataset, opts.preset, opts.verify)
     _check_dataset(cell.protocol, store)
     inputs = record_inputs(cell, method, store)
     if existing is not None:

@@ -332,7 +332,7 @@ def test_runner_uses_the_twin_when_no_data_is_given(monkeypatch):
     importlib.import_module("vinebench.synth.build")
     seen = []
     monkeypatch.setattr(synth.build, "default_store",
-                        lambda d, p, seed=0: seen.append((d, p.name)) or "S", raising=True)
+                        lambda d, p, seed=0, **kw: seen.append((d, p.name)) or "S", raising=True)
     assert runner.open_data(None, "blt") == "S"
     assert runner.open_data(None, "tempo-vine", synth.PRESETS["tiny"]) == "S"
     assert seen == [("blt", "default"), ("tempo-vine", "tiny")]

@@ -7,4 +7,5 @@ MODULES = (
     "vinebench.bench.ingest",
     "vinebench.bench.latency",
     "vinebench.bench.engine",
+    "vinebench.bench.verify",
 )

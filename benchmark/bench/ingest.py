@@ -3,7 +3,8 @@
 Writes ROS 2 MCAP bags of N scans of 20,000-point livox_ros_driver2/CustomMsg at 10 Hz plus NavSatFix
 at 5 Hz along a straight 1 m/s track (the TEMPO-VINE layout), then ingests each in a fresh process
 and reports scans read per second and the process's peak resident memory, which should not grow
-with the bag's size.
+with the bag's size; then reads every stored scan back, checked against its checksum and not,
+side by side.
 """
 
 from __future__ import annotations
@@ -85,14 +86,24 @@ def child(argv: list[str] | None = None) -> None:
 
     args = argv if argv is not None else sys.argv[1:]
     bag, out, step = args[0], args[1], float(args[2]) if len(args) > 2 else None
+    from vinebench.data.store import DatasetStore
+
     t = time.perf_counter()
     rep = ingest([Path(bag)], "tempo-vine", "livox", Path(out), step=step, quiet=True)
     seconds = time.perf_counter() - t
     peak_kb = peak_rss_kb()
     src = rep.sources[0]
+    read_s = {}
+    for verify in (True, False, True, False):
+        store = DatasetStore.open(out, verify=verify)
+        t = time.perf_counter()
+        for row in range(len(store.table)):
+            store.cloud(row)
+        read_s.setdefault(verify, []).append(time.perf_counter() - t)
     print(json.dumps({"seconds": seconds, "scans_read": src.scans_read,
                       "scans_kept": src.scans_kept, "points_kept": src.points_kept,
-                      "peak_rss_mb": peak_kb / 1024}))
+                      "peak_rss_mb": peak_kb / 1024, "read_verified_s": min(read_s[True]),
+                      "read_unverified_s": min(read_s[False])}))
 
 
 def _ingest_in_child(bag: Path, store: Path, step: float | None) -> dict:
@@ -139,7 +150,11 @@ def run(args: argparse.Namespace) -> int:
                              "sampling": label, "ingest_s": round(res["seconds"], 3),
                              "scans_per_s": round(rate, 1), "scans_kept": res["scans_kept"],
                              "peak_rss_mb": round(res["peak_rss_mb"], 1),
-                             "meets_target": bool(rate >= TARGET_SCANS_PER_S)})
+                             "meets_target": bool(rate >= TARGET_SCANS_PER_S),
+                             "read_verified_scans_per_s": round(
+                                 res["scans_kept"] / res["read_verified_s"], 1),
+                             "read_unverified_scans_per_s": round(
+                                 res["scans_kept"] / res["read_unverified_s"], 1)})
                 shutil.rmtree(store, ignore_errors=True)
     finally:
         if not args.workdir:

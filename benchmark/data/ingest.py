@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from vinebench.atomic import TMP_MARK
 from vinebench.data.discover import discover
 from vinebench.data.gnss import check_zone, zone_of
 from vinebench.data.ingest_report import IngestFailed, IngestReport, SourceReport, short_name
@@ -237,14 +238,17 @@ def _nothing_message(report: IngestReport) -> str:
 def _check_out(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise DataError(f"--out {out} is a file, not a folder: pass a folder for the store")
-    if not (out / STORE_FILE).is_file() and out.is_dir() and any(
-            p for p in out.iterdir() if not p.name.startswith(".")):
-        raise DataError(f"--out {out} is a folder with other files in it, not a dataset "
-                        "store: pass a new or empty folder, or an existing store")
 
 
 def _open_existing(out: Path, dataset: str, synthetic: bool) -> DatasetStore | None:
+    """The store at `out` as it is now (the caller holds its lock), None for a new store."""
     if not (out / STORE_FILE).is_file():
+        # A store whose first write was killed holds only scans/ with temporary files in it.
+        foreign = [p for p in out.iterdir() if not p.name.startswith(".") and not (
+            p.name == "scans" and p.is_dir() and all(TMP_MARK in f.name for f in p.iterdir()))]
+        if foreign:
+            raise DataError(f"--out {out} is a folder with other files in it, not a dataset "
+                            "store: pass a new or empty folder, or an existing store")
         return None
     store = DatasetStore.open(out)
     if store.dataset != dataset:

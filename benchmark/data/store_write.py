@@ -53,6 +53,7 @@ def writing(root: Path | str) -> Iterator[Path]:
             yield root
         return
     created = [p for p in (root, *root.parents) if not p.exists()][::-1]
+    new_lock = not lock.exists()
     try:
         with ExitStack() as stack:
             try:
@@ -64,20 +65,21 @@ def writing(root: Path | str) -> Iterator[Path]:
             try:
                 yield root
             finally:
-                if created and not (root / STORE_FILE).exists():
+                if new_lock and not (root / STORE_FILE).exists():
                     lock.unlink(missing_ok=True)
     finally:
-        _remove_created(created, root)
+        _remove_uncommitted(created, root)
 
 
-def _remove_created(created: list[Path], root: Path) -> None:
-    """Remove the folders `writing` made for a store that holds nothing committed."""
-    if created and not (root / STORE_FILE).exists():
-        for path in [root / "scans", *reversed(created)]:
-            try:
-                path.rmdir()
-            except OSError:
-                pass
+def _remove_uncommitted(created: list[Path], root: Path) -> None:
+    """Remove the folders a write made for a store that still holds nothing committed."""
+    if (root / STORE_FILE).exists():
+        return
+    for path in [root / "scans", *reversed(created)]:
+        try:
+            path.rmdir()
+        except OSError:
+            pass
 
 
 def write_store(root: Path | str, dataset: str, runs: Iterable[RunData], *, synthetic: bool = False,

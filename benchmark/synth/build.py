@@ -256,20 +256,22 @@ def _valid(target: Path, dataset: str, p: Preset, seed: int) -> bool:
             and src.get("seed") == int(seed) and src.get("preset_config") == want["preset_config"])
 
 
-def default_store(dataset: str, preset: Preset | str = "default", seed: int = 0) -> DatasetStore:
-    """The synthetic twin of `dataset` at `preset`, built once into the cache and reused."""
+def default_store(dataset: str, preset: Preset | str = "default", seed: int = 0, *,
+                  verify: bool = True) -> DatasetStore:
+    """The synthetic twin of `dataset` at `preset`, built once into the cache and reused
+    (`verify`: as DatasetStore.open's)."""
     _check(dataset)
     p = get_preset(preset)
     base = cache_dir() / "synth"
     key = cache_key(dataset, p, seed)
     target = base / key
     if _valid(target, dataset, p, seed):
-        return DatasetStore.open(target)
+        return DatasetStore.open(target, verify=verify)
     writable_cache_dir()  # the twin is built there: refuse an unwritable cache before any work
     base.mkdir(parents=True, exist_ok=True)
     with exclusive(base / f".{key}.lock", f"the {dataset} twin that another process is building"):
         if _valid(target, dataset, p, seed):  # a concurrent builder finished meanwhile
-            return DatasetStore.open(target)
+            return DatasetStore.open(target, verify=verify)
         for stale in base.glob(f".{key}.build-*"):   # an interrupted build's leftovers
             shutil.rmtree(stale, ignore_errors=True)
         if target.exists():                          # not a complete twin of this key
@@ -287,4 +289,4 @@ def default_store(dataset: str, preset: Preset | str = "default", seed: int = 0)
             os.replace(tmp / "store", target)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-    return DatasetStore.open(target)
+    return DatasetStore.open(target, verify=verify)
