@@ -1,4 +1,5 @@
-"""The descriptor cache: (method, config hash, weights hash, cloud content hash) -> descriptor.
+"""The descriptor cache: (method, config hash, weights hash, code hash, cloud content hash) ->
+descriptor.
 
 Re-scoring a method on data it has already seen needs no re-embedding. The cloud hash is the
 checksum every scan read from a store is verified against, so a descriptor is only ever stored
@@ -20,13 +21,16 @@ import numpy as np
 from vinebench.errors import DataError
 from vinebench.paths import CACHE_ENV, cache_dir
 
+# `code` is vinebench.hashing.code_hash of the method: a change to the code that computes a
+# descriptor never serves the old one.
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS descriptors (
-    method TEXT NOT NULL, config TEXT NOT NULL, weights TEXT NOT NULL, cloud TEXT NOT NULL,
-    dropped INTEGER NOT NULL, vec BLOB NOT NULL,
-    PRIMARY KEY (method, config, weights, cloud)
+    method TEXT NOT NULL, config TEXT NOT NULL, weights TEXT NOT NULL, code TEXT NOT NULL,
+    cloud TEXT NOT NULL, dropped INTEGER NOT NULL, vec BLOB NOT NULL,
+    PRIMARY KEY (method, config, weights, code, cloud)
 )
 """
+Key = tuple[str, str, str, str]  # method, config hash, weights hash, code hash
 
 
 class DescriptorCache:
@@ -47,6 +51,9 @@ class DescriptorCache:
         db = sqlite3.connect(self.path, timeout=60)
         try:
             db.execute("PRAGMA journal_mode=WAL")
+            columns = {row[1] for row in db.execute("PRAGMA table_info(descriptors)")}
+            if columns and "code" not in columns:  # a cache written before code was in the key
+                db.execute("DROP TABLE descriptors")
             db.execute(_SCHEMA)
             db.execute("SELECT COUNT(*) FROM descriptors LIMIT 1").fetchone()
         except BaseException:
@@ -67,7 +74,7 @@ class DescriptorCache:
         return DataError(f"the descriptor cache {self.path} is damaged ({exc}): delete it (it is "
                          "rebuilt as methods run again) or pass --no-cache")
 
-    def get(self, key: tuple[str, str, str], clouds: Sequence[str], dim: int
+    def get(self, key: Key, clouds: Sequence[str], dim: int
             ) -> dict[str, tuple[np.ndarray, int]]:
         """Cached (descriptor, points dropped) of each cloud hash found."""
         found: dict[str, tuple[np.ndarray, int]] = {}
@@ -77,8 +84,8 @@ class DescriptorCache:
             marks = ",".join("?" * len(part))
             try:
                 rows = self._db.execute(
-                    f"SELECT cloud, dropped, vec FROM descriptors WHERE method=? AND config=? AND "
-                    f"weights=? AND cloud IN ({marks})", (*key, *part)).fetchall()
+                    f"SELECT cloud, dropped, vec FROM descriptors WHERE method=? AND config=? "
+                    f"AND weights=? AND code=? AND cloud IN ({marks})", (*key, *part)).fetchall()
             except sqlite3.DatabaseError as exc:
                 raise self._damaged(exc) from None
             for cloud, dropped, vec in rows:
@@ -87,11 +94,11 @@ class DescriptorCache:
                     found[cloud] = (arr.copy(), int(dropped))
         return found
 
-    def put(self, key: tuple[str, str, str], items: Sequence[tuple[str, np.ndarray, int]]) -> None:
+    def put(self, key: Key, items: Sequence[tuple[str, np.ndarray, int]]) -> None:
         try:
             with self._db:
                 self._db.executemany(
-                    "INSERT OR REPLACE INTO descriptors VALUES (?, ?, ?, ?, ?, ?)",
+                    "INSERT OR REPLACE INTO descriptors VALUES (?, ?, ?, ?, ?, ?, ?)",
                     [(*key, cloud, int(dropped), np.ascontiguousarray(vec, np.float32).tobytes())
                      for cloud, vec, dropped in items])
         except sqlite3.OperationalError as exc:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -31,3 +32,38 @@ def file_hash(path: Path, length: int = 32) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()[:length]
+
+
+_DESCRIPTOR_LIBRARIES = ("numpy", "torch", "open3d", "scikit-learn")
+
+
+def code_hash(obj: object, length: int = 16) -> str:
+    """Hash of the code that computes `obj`'s output: every source file of vinebench's engine and
+    methods, the file that defines `obj`'s class (a plugin's), and the versions of the numerical
+    libraries. Any change to them changes the hash."""
+    import inspect
+
+    source = inspect.getsourcefile(type(obj)) or ""
+    return _code_hash(source)[:length]
+
+
+@functools.lru_cache(maxsize=None)
+def _code_hash(extra_source: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    import vinebench
+    import vinebench.methods
+
+    h = hashlib.sha256()
+    roots = {Path(vinebench.__file__).parent, Path(vinebench.methods.__file__).parent}
+    files = sorted({f for root in roots for f in root.rglob("*.py")} | (
+        {Path(extra_source)} if extra_source else set()))
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    for lib in _DESCRIPTOR_LIBRARIES:
+        try:
+            h.update(f"{lib}={version(lib)};".encode())
+        except PackageNotFoundError:
+            pass
+    return h.hexdigest()

@@ -19,7 +19,7 @@ from vinebench.data.store import DatasetStore
 from vinebench.errors import RecordError, VinebenchError
 from vinebench.eval.evaluate import Descriptors, Evaluation, Ranker, evaluate, needed_rows
 from vinebench.eval.ranking import rank
-from vinebench.hashing import config_hash
+from vinebench.hashing import code_hash, config_hash
 from vinebench.methods.base import Learned, Method, MethodEntry, Reranking, device_of
 from vinebench.paths import writable_cache_dir
 from vinebench.progress import progress_bar
@@ -119,9 +119,12 @@ class Inputs:
     protocol: dict
     dataset: dict
 
+    code_hash: str  # of the code that computes the descriptors (keys the cache, not the record)
+
     @property
-    def cache_key(self) -> tuple[str, str, str]:
-        return self.method["name"], self.method["config_hash"], self.method["weights_hash"]
+    def cache_key(self) -> tuple[str, str, str, str]:
+        return (self.method["name"], self.method["config_hash"], self.method["weights_hash"],
+                self.code_hash)
 
 
 @dataclass(frozen=True)
@@ -184,7 +187,8 @@ def record_inputs(cell: Cell, method: Method, store: DatasetStore) -> Inputs:
                   "hash": cell.protocol.hash(), "config": cell.protocol.config()},
         dataset={"name": store.dataset, "fingerprint": store.fingerprint,
                  "synthetic": store.synthetic, "store": str(store.root),
-                 "source": store.meta.get("source", {})})
+                 "source": store.meta.get("source", {})},
+        code_hash=code_hash(method))
 
 
 def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
@@ -238,7 +242,7 @@ def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: d
 
 
 def embed_rows(method, store: DatasetStore, table, rows: np.ndarray, cache: DescriptorCache | None,
-               quiet: bool, key: tuple[str, str, str]) -> tuple[np.ndarray, int, int]:
+               quiet: bool, key: tuple[str, str, str, str]) -> tuple[np.ndarray, int, int]:
     """Descriptors of table rows `rows`, from the cache where possible: (descriptors, dropped, cached)."""
     dim = int(method.meta.dim)
     out = np.empty((len(rows), dim), dtype=np.float32)

@@ -480,3 +480,36 @@ def test_bench_verify_times_reads_and_a_run_both_ways(capsys, store, tmp_path):
     doc = json.loads(out[:out.rindex("}") + 1])
     assert code == 0 and len(doc["rows"]) == 5 and doc["read_overhead"] > 0
     assert doc["fingerprint"] == DatasetStore.open(store).fingerprint
+
+
+def test_the_descriptor_cache_never_serves_descriptors_of_changed_code(store, tmp_path,
+                                                                       monkeypatch):
+    import importlib
+
+    from vinebench import hashing
+    from vinebench.registry import methods
+    from vinebench.runner import RunOptions, run
+
+    source = TESTS / "oracle_method.py"
+    plugin = tmp_path / "plugin"
+    plugin.mkdir()
+    (plugin / "changing_method.py").write_text(source.read_text())
+    monkeypatch.syspath_prepend(str(plugin))
+    methods.register("changing", "changing_method:ENTRY", origin="tests")
+    try:
+        opts = RunOptions(method="changing", protocol="tempo_livox_zones", data=store,
+                          out=tmp_path / "o", quiet=True, overwrite="always")
+        first = run(opts).record
+        assert run(opts).record["timings"]["scans_embedded"] == 0  # all from the cache
+        (plugin / "changing_method.py").write_text(source.read_text().replace(
+            "c[0, :2]", "c[0, :2] * np.array([1.0, 0.0])"))  # the same config, other descriptors
+        importlib.reload(importlib.import_module("changing_method"))
+        methods.unregister("changing")
+        methods.register("changing", "changing_method:ENTRY", origin="tests")
+        hashing._code_hash.cache_clear()
+        changed = run(opts).record
+        assert changed["timings"]["scans_from_cache"] == 0
+        assert changed["method"]["config_hash"] == first["method"]["config_hash"]
+        assert changed["recall_at"] != first["recall_at"]
+    finally:
+        methods.unregister("changing")
