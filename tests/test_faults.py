@@ -502,7 +502,7 @@ def test_the_descriptor_cache_never_serves_descriptors_of_changed_code(store, tm
         first = run(opts).record
         assert run(opts).record["timings"]["scans_embedded"] == 0  # all from the cache
         (plugin / "changing_method.py").write_text(source.read_text().replace(
-            "c[0, :2]", "c[0, :2] * np.array([1.0, 0.0])"))  # the same config, other descriptors
+            "c[0, :2]", "0.0 * c[0, :2]"))  # the same config, other descriptors
         importlib.reload(importlib.import_module("changing_method"))
         methods.unregister("changing")
         methods.register("changing", "changing_method:ENTRY", origin="tests")
