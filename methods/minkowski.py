@@ -15,28 +15,22 @@ Training lands in a later release: until then a learned method refuses to embed 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from vinebench.errors import VinebenchError
 from vinebench.methods.base import MethodEntry, MethodMeta, Progress
+from vinebench.methods.learned import LearnedMethod, UntrainedError, WeightsError
+
+__all__ = ["SparseNetMethod", "UntrainedError", "WeightsError", "build", "ENTRIES"]
 
 PREPROCESSING = {"drop_zero": True, "max_range": 60.0, "normalise": True, "scale": 60.0,
                  "quantization_size": 0.01}
 DEFAULTS = {"device": "auto", "batch_size": 8, "threads": None, **PREPROCESSING}
 
 
-class WeightsError(VinebenchError):
-    """A checkpoint that cannot be read or does not fit the network."""
-
-
-class UntrainedError(VinebenchError):
-    """A learned method asked to embed before any weights were loaded."""
-
-
-class SparseNetMethod:
+class SparseNetMethod(LearnedMethod):
     """A Minkowski-family network behind the Method interface.
 
     `config` keys: device ('auto' = CUDA when available, else CPU), batch_size (clouds per forward
@@ -45,100 +39,19 @@ class SparseNetMethod:
     """
 
     def __init__(self, meta: MethodMeta, config: Mapping[str, Any], *, allow_untrained: bool = False):
-        import torch
-
         from vinebench.methods.minkowski_nets import build_network
-        from vinebench.nn.runtime import prepare, resolve_device
         from vinebench.preprocess import Preprocessing
 
-        self.meta = meta
-        self.config = dict(config)
-        self.device = resolve_device(self.config.get("device", "auto"))
+        super().__init__(meta, config, lambda: build_network(meta.name),
+                         allow_untrained=allow_untrained)
         self.preprocessing = Preprocessing.from_config(self.config)
-        batch = self.config.get("batch_size", 8)
-        if not isinstance(batch, int) or batch < 1:
-            raise VinebenchError(f"{meta.name}: batch_size must be a positive integer, not {batch!r}")
-        self.batch_size = batch
-        prepare(self.device, self.config.get("threads"))
-        # A fixed seed for the initial weights: untrained networks (benchmarks) are reproducible.
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(0)
-            self.net = build_network(meta.name)
-        self.net.to(self.device).eval()
-        self.weights_hash: str | None = None
-        self.weights_path: Path | None = None
-        self._allow_untrained = allow_untrained
-
-    # ---- weights -----------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, Any]:
-        return self.net.state_dict()
-
-    def load_state_dict(self, state: Mapping[str, Any], source: str = "the state dict") -> None:
-        """Load a state dict; a missing, unexpected or mis-shaped parameter is named in the error.
-
-        Nothing is loaded unless every parameter fits. Afterwards `weights_hash` is a hash of the
-        loaded tensors.
-        """
-        fitted = self._fit(_unwrap(state, source), source)
-        self.net.load_state_dict(fitted, strict=True)
-        self.net.eval()
-        self.weights_hash = _state_hash(fitted)
-
-    def _fit(self, state: Mapping[str, Any], source: str) -> dict[str, Any]:
-        own = self.net.state_dict()
-        fitted = {}
-        for name, tensor in own.items():
-            if name not in state:
-                raise WeightsError(f"{source} does not fit {self.meta.name}: missing parameter "
-                                   f"{name!r} (shape {tuple(tensor.shape)})")
-            value = state[name]
-            if not hasattr(value, "shape") or not hasattr(value, "reshape"):
-                raise WeightsError(f"{source} does not fit {self.meta.name}: {name!r} is a "
-                                   f"{type(value).__name__}, not a tensor")
-            if tuple(value.shape) != tuple(tensor.shape):
-                if _squeezable(value.shape, tensor.shape):
-                    value = value.reshape(tensor.shape)  # (1, C_in, C_out) against (C_in, C_out)
-                else:
-                    raise WeightsError(
-                        f"{source} does not fit {self.meta.name}: parameter {name!r} has shape "
-                        f"{tuple(value.shape)} in the checkpoint, {tuple(tensor.shape)} in the network")
-            fitted[name] = value
-        extra = [k for k in state if k not in own]
-        if extra:
-            more = f" (and {len(extra) - 1} more)" if len(extra) > 1 else ""
-            raise WeightsError(f"{source} does not fit {self.meta.name}: unexpected parameter "
-                               f"{extra[0]!r}{more}")
-        return fitted
-
-    def load_weights(self, path: Path | str) -> None:
-        """Load a checkpoint file (torch.load with weights_only=True): a raw state dict, or a dict
-        holding one under 'model' or 'state_dict'. `weights_hash` becomes the file's hash."""
-        import torch
-
-        from vinebench.hashing import file_hash
-
-        path = Path(path)
-        if not path.is_file():
-            raise WeightsError(f"weights file {path} does not exist")
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # unpickling errors come in many types
-            text = str(exc).strip()
-            first = text.splitlines()[0] if text else type(exc).__name__
-            raise WeightsError(f"cannot read weights file {path} as a checkpoint of tensors: "
-                               f"{first}") from None
-        self.load_state_dict(state, source=f"weights file {path}")
-        self.weights_hash = file_hash(path)
-        self.weights_path = path
 
     # ---- embedding ---------------------------------------------------------------------------
     def voxelise(self, cloud: np.ndarray) -> np.ndarray:
         return self.preprocessing(cloud)
 
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
-        if self.weights_hash is None and not self._allow_untrained:
-            raise UntrainedError(f"method {self.meta.name} has no trained weights: pass --weights "
-                                 f"PATH (training lands in a later release)")
+        self.require_weights()
         return self._embed_voxels([self.voxelise(c) for c in clouds], progress)
 
     def _embed_voxels(self, voxels: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
@@ -158,38 +71,6 @@ class SparseNetMethod:
                 if progress is not None:
                     progress(len(chunk))
         return out
-
-
-def _squeezable(a, b) -> bool:
-    """Shapes that differ only by axes of size 1."""
-    return [d for d in a if d != 1] == [d for d in b if d != 1]
-
-
-def _unwrap(state: Any, source: str) -> Mapping[str, Any]:
-    if isinstance(state, Mapping):
-        for key in ("model", "state_dict", "model_state_dict"):
-            if key in state and isinstance(state[key], Mapping):
-                state = state[key]
-                break
-    if not isinstance(state, Mapping):
-        raise WeightsError(f"{source} holds a {type(state).__name__}, not a state dict")
-    keys = list(state)
-    if keys and all(isinstance(k, str) and k.startswith("module.") for k in keys):
-        state = {k[len("module."):]: v for k, v in state.items()}  # saved from DataParallel
-    return state
-
-
-def _state_hash(state: Mapping[str, Any]) -> str:
-    import hashlib
-
-    import torch
-
-    h = hashlib.sha256()
-    for name in sorted(state):
-        t = state[name].detach().cpu().contiguous().reshape(-1)
-        h.update(f"{name}{t.dtype}{tuple(state[name].shape)}".encode())
-        h.update(t.view(dtype=torch.uint8).numpy().tobytes())
-    return h.hexdigest()[:32]
 
 
 def build(spec: str, config: Mapping[str, Any] | None = None, *, allow_untrained: bool = False,
