@@ -50,6 +50,10 @@ class SparseNetMethod(LearnedMethod):
     def voxelise(self, cloud: np.ndarray) -> np.ndarray:
         return self.preprocessing(cloud)
 
+    def network_input(self, cloud: np.ndarray) -> np.ndarray:
+        """The network input of one scan: its voxel coordinates."""
+        return self.voxelise(cloud)
+
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
         self.require_weights()
         return self._embed_voxels([self.voxelise(c) for c in clouds], progress)

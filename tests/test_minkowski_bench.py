@@ -66,6 +66,15 @@ def test_latency_command_writes_json(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["rows"] == doc["rows"]
 
 
+def test_embed_benchmark_times_untrained_networks_and_their_input_step(tmp_path):
+    out = tmp_path / "embed.json"
+    assert main(["bench", "embed", "--method", "minkloc3dv2,random", "--points", "2000",
+                 "--scans", "2", "--repeats", "1", "--output", str(out)]) == 0
+    learned, handcrafted = json.loads(out.read_text())["rows"]
+    assert 0 < learned["input_ms_per_scan"] < learned["ms_per_scan"]
+    assert handcrafted["input_ms_per_scan"] is None
+
+
 def test_engine_rows_compare_each_convolution_with_its_matmuls():
     rows = engine_measure("minkloc3dv2", points=400, input_kind="pipeline", repeats=1)
     layers = rows[:-1]

@@ -1,4 +1,10 @@
-"""`vinebench bench embed --method M[,M2...]`: scans per second of methods' embed(), side by side."""
+"""`vinebench bench embed --method M[,M2...]`: scans per second of methods' embed(), side by side.
+
+Learned methods run on their seeded initial weights (speed does not depend on them). For a learned
+method the row also gives `input_ms_per_scan`, the time of its input step alone (`network_input`:
+the voxels of the Minkowski family; the 4,096 points of PointNetVLAD, and LPD-Net's points with
+their local features), so the network's share is the difference.
+"""
 
 from __future__ import annotations
 
@@ -31,22 +37,30 @@ def random_scans(n: int, points: int, seed: int = 0) -> list[np.ndarray]:
     return scans
 
 
+def _median_s(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
 def main(args) -> int:
-    from vinebench.registry import build_method
+    from vinebench.methods.learned import build_for_benchmark
 
     scans = random_scans(args.scans, args.points)
     rows = []
     for spec in [s.strip() for s in args.method.split(",") if s.strip()]:
-        method = build_method(spec)
+        method = build_for_benchmark(spec)
         method.embed(scans[:2])  # warm-up
-        times = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            method.embed(scans)
-            times.append(time.perf_counter() - t0)
-        med = float(np.median(times))
-        rows.append({"method": spec, "points": args.points, "scans": args.scans,
-                     "scans_per_s": args.scans / med, "ms_per_scan": 1000 * med / args.scans,
-                     "device": str(getattr(method, "device", "cpu"))})
+        med = _median_s(lambda: method.embed(scans), args.repeats)
+        row = {"method": spec, "points": args.points, "scans": args.scans,
+               "scans_per_s": args.scans / med, "ms_per_scan": 1000 * med / args.scans}
+        step = getattr(method, "network_input", None)
+        row["input_ms_per_scan"] = None if step is None else (
+            1000 * _median_s(lambda: [step(s) for s in scans], args.repeats) / args.scans)
+        row["device"] = str(getattr(method, "device", "cpu"))
+        rows.append(row)
     report(args, "embed", rows)
     return 0

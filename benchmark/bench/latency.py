@@ -71,21 +71,16 @@ def random_clouds(n: int, points: int, seed: int) -> list[np.ndarray]:
 
 
 def build_for_timing(spec: str, device: str, input_kind: str, threads: int | None):
-    """A method ready to time; Minkowski-family networks run without trained weights."""
+    """A method ready to time; learned networks run on their seeded initial weights."""
     from vinebench.methods import minkowski
-    from vinebench.registry import build_method, method_entry, parse_method_spec
+    from vinebench.methods.learned import build_for_benchmark
+    from vinebench.registry import parse_method_spec
 
     name, _ = parse_method_spec(spec)
-    if name in minkowski.ENTRIES:
-        overrides: dict = {"device": device, "threads": threads}
-        if input_kind == "seed":
-            overrides.update(normalise=False, max_range=None)
-        return minkowski.build(spec, allow_untrained=True, **overrides)
-    entry = method_entry(name)
-    if entry.meta.learned:
-        raise VinebenchError(f"bench latency times the Minkowski-family networks and handcrafted "
-                             f"methods; {name!r} is learned and needs its weights")
-    return build_method(spec)
+    overrides: dict = {"device": device, "threads": threads}
+    if input_kind == "seed" and name in minkowski.ENTRIES:
+        overrides.update(normalise=False, max_range=None)
+    return build_for_benchmark(spec, **overrides)
 
 
 def _device_label(method) -> str:
