@@ -1,0 +1,145 @@
+"""LPD-Net's local features on shapes with known answers, and the adaptive neighbourhood."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vinebench.errors import DataError
+from vinebench.methods.lpd_features import (EIGEN_FLOOR, FEATURES, K_RANGE, covariances, descending,
+                                            dimensionality, entropy, local_features, lpd_input,
+                                            neighbours, normalise)
+
+F = {name: i for i, name in enumerate(FEATURES)}
+
+
+def grid(*axes: np.ndarray) -> np.ndarray:
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(axes))
+
+
+def shape_of_neighbourhoods(xyz: np.ndarray) -> np.ndarray:
+    """(N, 3) linearity, planarity, scattering of each point's chosen neighbourhood."""
+    cov = covariances(xyz, neighbours(xyz, max(K_RANGE)), K_RANGE)
+    dims = dimensionality(descending(np.linalg.eigvalsh(cov)))
+    choice = np.argmin(entropy(dims), axis=1)
+    return dims[np.arange(len(xyz)), choice]
+
+
+def test_points_on_a_line_are_linear():
+    t = np.linspace(-1, 1, 200)
+    line = np.c_[t, 0.5 * t, 0.2 * t] + np.random.default_rng(0).normal(0, 1e-4, (200, 3))
+    features, k = local_features(line)
+    assert features[:, F["linearity"]].min() > 0.999
+    assert shape_of_neighbourhoods(line)[:, 0].min() > 0.999
+    assert features[:, F["change_of_curvature"]].max() < 1e-3
+
+
+def test_points_on_a_plane_are_planar_and_their_normal_is_vertical():
+    xy = grid(np.linspace(-1, 1, 30), np.linspace(-1, 1, 30))
+    plane = np.c_[xy, np.zeros(len(xy))] + np.random.default_rng(0).normal(0, 1e-4, (len(xy), 3))
+    shape = shape_of_neighbourhoods(plane)
+    inner = (np.abs(xy) < 0.6).all(axis=1)  # away from the edges, neighbourhoods are discs
+    assert shape[inner, 1].min() > 0.9
+    features, _ = local_features(plane)
+    assert features[:, F["verticality"]].min() > 0.999
+    wall = grid(np.arange(5.0), np.arange(5.0))
+    wall = np.c_[wall[:, 0], np.zeros(25), wall[:, 1]]  # the x-z plane: a horizontal normal
+    assert local_features(wall, ks=(25,))[0][:, F["verticality"]].max() < 1e-9
+
+
+def test_an_isotropic_blob_scatters_and_has_the_textbook_values():
+    cube = grid(*[np.arange(3.0)] * 3)  # 27 lattice points: one neighbourhood, isotropic
+    features, k = local_features(cube, ks=(27,))
+    lam = (2 / 3) * 27 / 26  # each axis: variance 2/3 of {0, 1, 2}, with the sample divisor 26
+    assert (k == 27).all()
+    np.testing.assert_allclose(features[0, [F["change_of_curvature"], F["omnivariance"]]], 1 / 3)
+    np.testing.assert_allclose(features[0, F["eigenentropy"]], np.log(3))
+    np.testing.assert_allclose(features[0, F["linearity"]], 0, atol=1e-12)
+    np.testing.assert_allclose(features[0, F["local_density"]], 3 * 27 / (4 * np.pi * lam**3))
+    np.testing.assert_allclose(features[0, F["scattering_2d"]], 2 * lam)
+    np.testing.assert_allclose(features[0, F["linearity_2d"]], 1)
+    cov = covariances(cube, neighbours(cube, 27), (27,))
+    np.testing.assert_allclose(dimensionality(descending(np.linalg.eigvalsh(cov)))[0, 0],
+                               [0, 0, 1], atol=1e-12)
+
+
+def test_height_features_of_a_vertical_line():
+    z = np.arange(20) * 0.01
+    features, _ = local_features(np.c_[np.zeros(20), np.zeros(20), z], ks=(20,))
+    np.testing.assert_allclose(features[:, F["max_height_difference"]], 0.19)
+    np.testing.assert_allclose(features[:, F["height_variance"]], np.var(z))
+    np.testing.assert_allclose(features[:, F["verticality"]], 0, atol=1e-9)  # the normal lies flat
+    assert np.isfinite(features).all()  # l2 = l3 = 0: floored, not infinite
+    np.testing.assert_allclose(features[:, F["local_density"]],
+                               3 * 20 / (4 * np.pi * np.var(z) * 20 / 19 * EIGEN_FLOOR**2))
+
+
+def test_the_neighbourhood_size_is_the_one_of_minimum_entropy():
+    rng = np.random.default_rng(0)
+    # a 20-point line far from a blob: only k = 20 keeps the neighbourhood a pure line
+    line = np.c_[np.arange(20) * 0.01, np.zeros(20), np.zeros(20)]
+    _, k = local_features(np.r_[line, rng.uniform(-0.25, 0.25, (300, 3)) + [2.0, 0, 0]])
+    assert (k[:20] == 20).all()
+    # a long line with five points off it near its middle: the more line, the purer
+    line = np.c_[np.linspace(-1, 1, 201), np.zeros(201), np.zeros(201)]
+    off = np.array([[0.0, 0.03, 0.0], [0.0, -0.03, 0.01], [0.01, 0.0, 0.03], [-0.01, 0.0, -0.03],
+                    [0.0, 0.02, -0.02]])
+    _, k = local_features(np.r_[line, off])
+    assert (k[95:106] == 100).all()
+    # 60 line points and three off it, inside a shell of scattered points: k = 60 takes the whole
+    # line, k = 70 the first scattered points
+    line = np.c_[(np.arange(60) - 29.5) * 0.01, np.zeros(60), np.zeros(60)]
+    off = np.array([[0.005, 0.02, 0.0], [-0.005, -0.015, 0.01], [0.015, 0.0, -0.02]])
+    d = rng.normal(size=(400, 3))
+    shell = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0.4, 0.6, (400, 1))
+    _, k = local_features(np.r_[line, off, shell])
+    assert (k[25:35] == 60).all()
+
+
+def reference_features(xyz: np.ndarray, ks=K_RANGE) -> tuple[np.ndarray, np.ndarray]:
+    """One point and one k at a time, as the original preprocessing loops (with the floor and the
+    unsigned verticality of vinebench)."""
+    order = np.argsort(((xyz[:, None] - xyz[None]) ** 2).sum(-1), axis=1, kind="stable")
+    out, chosen = [], []
+    for i in range(len(xyz)):
+        best = None
+        for k in ks:
+            nb = xyz[order[i, :k]]
+            cov = np.cov(nb.T)
+            lam = np.maximum(np.sort(np.linalg.eigvalsh(cov))[::-1], EIGEN_FLOOR)
+            shares = np.array([lam[0] - lam[1], lam[1] - lam[2], lam[2]]) / lam[0]
+            e = -sum(s * np.log(s) for s in shares if s > 0)
+            if best is None or e < best[0]:
+                best = (e, k, nb, cov, lam)
+        _, k, nb, cov, lam = best
+        w, v = np.linalg.eigh(cov)
+        m = np.maximum(np.sort(np.linalg.eigvalsh(cov[:2, :2]))[::-1], EIGEN_FLOOR)
+        e = lam / lam.sum()
+        out.append([lam[2] / lam.sum(), np.prod(lam) ** (1 / 3) / lam.sum(),
+                    (lam[0] - lam[1]) / lam[0], -(e * np.log(e)).sum(),
+                    3 * k / (4 * np.pi * np.prod(lam)), m.sum(), m[1] / m[0],
+                    np.ptp(nb[:, 2]), np.var(nb[:, 2]), abs(v[2, 0])])
+        chosen.append(k)
+    return np.array(out), np.array(chosen)
+
+
+def test_the_vectorised_features_equal_a_point_by_point_computation():
+    xyz = np.random.default_rng(4).uniform(-1, 1, (300, 3)) * [1.0, 1.0, 0.3]
+    features, k = local_features(xyz)
+    want, want_k = reference_features(xyz)
+    np.testing.assert_array_equal(k, want_k)
+    np.testing.assert_allclose(features, want, rtol=1e-7, atol=1e-12)
+
+
+def test_features_are_normalised_per_cloud_and_appended_to_the_points():
+    xyz = np.random.default_rng(5).uniform(-1, 1, (400, 3)).astype(np.float32)
+    x = lpd_input(xyz)
+    assert x.shape == (400, 13) and x.dtype == np.float32
+    np.testing.assert_array_equal(x[:, :3], xyz)
+    np.testing.assert_allclose(x[:, 3:12].min(axis=0), 0, atol=1e-7)
+    np.testing.assert_allclose(x[:, 3:12].max(axis=0), 1, atol=1e-6)
+    assert 0 <= x[:, 12].min() and x[:, 12].max() <= 1
+    raw = np.c_[np.ones((5, 9)), np.linspace(0.2, 0.4, 5)]
+    np.testing.assert_array_equal(normalise(raw), np.c_[np.zeros((5, 9)), raw[:, 9]])
+    with pytest.raises(DataError, match="at least 20 points"):
+        local_features(xyz[:19])
