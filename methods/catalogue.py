@@ -7,4 +7,6 @@ ENTRIES: dict[str, str] = {
     "minkunext": "vinebench.methods.minkowski:MINKUNEXT",
     "minkunext_vine": "vinebench.methods.minkowski:MINKUNEXT_VINE",
     "minkloc3dv2": "vinebench.methods.minkowski:MINKLOC3DV2",
+    "pointnetvlad": "vinebench.methods.pointnetvlad:ENTRY",
+    "lpdnet": "vinebench.methods.lpdnet:ENTRY",
 }

@@ -98,6 +98,21 @@ def test_networks_embed_alike_on_the_device_and_the_cpu(name):
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
 
 
+@pytest.mark.parametrize("name", ["pointnetvlad", "lpdnet"])
+def test_point_networks_embed_alike_on_the_device_and_the_cpu(name):
+    from vinebench.bench.embed import random_scans
+    from vinebench.methods.learned import build_for_benchmark
+
+    clouds = random_scans(3, 5000, seed=1)
+    cpu = build_for_benchmark(name, device="cpu", points=1024)
+    dev = build_for_benchmark(name, device=DEVICE, points=1024)
+    dev.load_state_dict(cpu.state_dict())
+    want, got = cpu.embed(clouds), dev.embed(clouds)
+    assert got.shape == want.shape == (3, 256)
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
+    assert dev.batch(clouds[:1]).device.type == torch.device(DEVICE).type
+
+
 def test_the_latency_benchmark_names_the_device():
     from vinebench.bench.latency import measure
 

@@ -1,16 +1,21 @@
-"""LPD-Net's local features on shapes with known answers, and the adaptive neighbourhood."""
+"""LPD-Net: the local features on shapes with known answers, the adaptive neighbourhood, the network."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from vinebench.errors import DataError
 from vinebench.methods.lpd_features import (EIGEN_FLOOR, FEATURES, K_RANGE, covariances, descending,
                                             dimensionality, entropy, local_features, lpd_input,
                                             neighbours, normalise)
+from vinebench.methods.pointnet_nets import build_network, edge_conv, gather_neighbours, knn
+from vinebench.registry import build_method, method_entry
 
 F = {name: i for i, name in enumerate(FEATURES)}
+
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def grid(*axes: np.ndarray) -> np.ndarray:
@@ -143,3 +148,47 @@ def test_features_are_normalised_per_cloud_and_appended_to_the_points():
     np.testing.assert_array_equal(normalise(raw), np.c_[np.zeros((5, 9)), raw[:, 9]])
     with pytest.raises(DataError, match="at least 20 points"):
         local_features(xyz[:19])
+
+
+# ---- the network -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def net():
+    torch.manual_seed(0)
+    return build_network("lpdnet").eval()
+
+
+def test_parameter_count_is_the_originals(net):
+    n = sum(p.numel() for p in net.parameters())
+    assert n == 19_806_281 == method_entry("lpdnet").meta.params
+
+
+def test_parameter_names_follow_pointnetvlad_and_the_original_layers(net):
+    state = net.state_dict()
+    assert state["point_net.stn.conv1.weight"].shape == (64, 1, 1, 3)
+    assert state["point_net.stn.bn1.running_mean"].shape == (64,)  # T-Nets with BatchNorm
+    assert state["point_net.feature_trans.fc3.weight"].shape == (4096, 256)
+    assert state["point_net.conv1.weight"].shape == (64, 1, 1, 13)
+    assert state["point_net.dg_conv1.weight"].shape == (64, 128, 1, 1)
+    assert state["point_net.sn_conv1.weight"].shape == (64, 64, 1, 1)
+    assert state["point_net.conv5.weight"].shape == (1024, 128, 1, 1)
+    assert "point_net.bn1.weight" not in state  # the shared MLP has none
+    assert state["net_vlad.hidden1_weights"].shape == (65536, 256)
+
+
+def test_the_edge_convolution_equals_the_convolution_of_explicit_edges():
+    torch.manual_seed(1)
+    x = torch.randn(2, 8, 50, 1)
+    conv = torch.nn.Conv2d(16, 5, 1)
+    near = knn(x.squeeze(3).transpose(1, 2), 6)
+    centre = x.expand(-1, -1, -1, 6)
+    edges = torch.cat([centre, gather_neighbours(x, near) - centre], dim=1)
+    torch.testing.assert_close(edge_conv(x, near, conv), conv(edges), rtol=1e-5, atol=1e-6)
+    assert (near[:, :, 0] == torch.arange(50)).all()  # each point is its own nearest
+
+
+def test_the_method_input_is_the_sampled_points_and_their_features():
+    m = build_method("lpdnet", device="cpu", points=256)
+    cloud = np.random.default_rng(2).uniform(-30, 30, (5000, 4)).astype(np.float32)
+    x = m.network_input(cloud)
+    np.testing.assert_array_equal(x, lpd_input(m.sampling(cloud)))
+    assert x.shape == (256, 13)

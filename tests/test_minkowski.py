@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from perturbed import load_perturbed
 
 from vinebench.errors import VinebenchError
 from vinebench.hashing import file_hash
@@ -40,12 +41,7 @@ def clouds(n: int, points: int = 400, seed: int = 0) -> list[np.ndarray]:
 
 def trained(name: str, seed: int = 1) -> minkowski.SparseNetMethod:
     """A method whose weights are 'loaded' from a random state dict (with sane BN statistics)."""
-    m = minkowski.build(name, device="cpu")
-    g = torch.Generator().manual_seed(seed)
-    state = {k: (v + 0.05 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v)
-             for k, v in m.state_dict().items()}
-    m.load_state_dict(state)
-    return m
+    return load_perturbed(minkowski.build(name, device="cpu"), seed)
 
 
 def test_parameter_counts_are_the_seed_networks(networks):

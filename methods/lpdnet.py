@@ -1,0 +1,40 @@
+"""`lpdnet`: LPD-Net (Liu et al., ICCV 2019) on 4,096 points per scan and their local features.
+
+Each scan becomes the 4,096 points of `pointnetvlad` (vinebench.methods.pointsample), and each
+point gets the ten local features of LPD-Net's preprocessing, computed from its adaptive
+neighbourhood and min-max normalised over the cloud (vinebench.methods.lpd_features): a (4096, 13)
+input. The network (vinebench.methods.pointnet_nets) follows the original TensorFlow code and has
+its parameter count; its descriptor is L2-normalised and ranked by Euclidean distance. There is no
+PyTorch port of LPD-Net, so the checkpoints that load are vinebench's own (module names in
+vinebench.methods.pointnet_nets). This module does not import torch.
+
+Training lands in a later release: until then the method refuses to embed without weights.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vinebench.methods.base import MethodMeta
+from vinebench.methods.pointnetvlad import PointNetMethod, point_entry
+
+
+class LPDNetMethod(PointNetMethod):
+    def network_input(self, cloud: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """(points, 13) float32: the points, then their ten normalised local features."""
+        from vinebench.methods.lpd_features import lpd_input
+
+        return lpd_input(self.sampling(cloud, rng), workers=self.config.get("threads") or -1)
+
+
+META = MethodMeta(
+    name="lpdnet", family="pointnet", learned=True, dim=256, similarity="euclidean",
+    input_kind="points4096", params=19_806_281,
+    citation="Liu et al., LPD-Net: 3D Point Cloud Learning for Large-Scale Place Recognition and "
+             "Environment Analysis, ICCV 2019",
+    description="Ten covariance features per point (adaptive k), T-Nets, feature and cartesian "
+                "k=20 graphs, NetVLAD, FC 256, gating, L2; 4,096 points",
+)
+
+
+ENTRY = point_entry(META, LPDNetMethod)

@@ -1,0 +1,259 @@
+"""PointNetVLAD and LPD-Net as torch modules, on clouds of N points (B, N, C).
+
+PointNetVLAD follows the PyTorch port (cattaneod/PointNetVlad-Pytorch, models/PointNetVlad.py)
+layer for layer, with its module names and weight shapes, so the port's state dicts load:
+`point_net.stn.*` (input T-Net), `point_net.feature_trans.*` (feature T-Net), `point_net.conv1..5`
+with `bn1..5`, `net_vlad.*` (NetVLAD, FC, context gating). As in the port, the T-Nets have no
+BatchNorm and the shared MLP has, and the 1,024-D point features go to NetVLAD as the last
+BatchNorm gives them; the original TensorFlow code has the BatchNorms the other way round and applies
+ReLU and a per-point L2 normalisation there. 19,779,145 parameters; the TensorFlow original has
+19,784,393: 7,936 more in the T-Nets' BatchNorms, 2,688 fewer in the MLP's.
+
+LPD-Net follows the original TensorFlow code (Suoivy/LPD-net, models/lpd_FNSF.py): T-Nets with
+BatchNorm; MLP 13 -> 64 -> 64 with biases and ReLU, no BatchNorm; the feature-space graph block (k
+nearest neighbours in the space of the feature-T-Net-transformed 64-D features, edge features
+[f_i, f_j - f_i] of the untransformed ones, two 1x1 convolutions 128 -> 64 -> 64 with BatchNorm and
+ReLU, max over the neighbours); the cartesian graph block (k nearest neighbours in xyz, their
+graph-block features, 64 -> 64 -> 64, max); MLP 64 -> 64 -> 128 -> 1024 with ReLU; each point's
+feature L2-normalised; the same NetVLAD head as PointNetVLAD. 19,806,281 parameters, as the
+original. There is no PyTorch port of this network to share names with: the names follow
+PointNetVLAD's (`point_net.stn`, `point_net.feature_trans`, `point_net.conv1..5`, `net_vlad`) plus
+`point_net.dg_conv1/2`, `dg_bn1/2`, `sn_conv1/2`, `sn_bn1/2` for the TensorFlow scopes
+DGfeature/dgmlp1-2 and SNfeature/snmlp1-2.
+
+Both networks end in an L2 normalisation of the 256-D descriptor, as the original code does before
+its loss and retrieval.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+CLUSTERS = 64
+POINT_FEATURES = 1024
+OUTPUT_DIM = 256
+GRAPH_K = 20
+
+
+class TNet(nn.Module):
+    """A T-Net: shared MLP 64-128-1024, max pool, FC 512-256, FC to a k x k matrix (starts at I).
+
+    Input (B, 1, N, 3) for the 3 x 3 input transform (the first layer a (1, 3) convolution, as in
+    the port), or (B, k, N, 1) for a k x k feature transform.
+    """
+
+    def __init__(self, k: int = 3, use_bn: bool = True):
+        super().__init__()
+        self.k = k
+        self.use_bn = use_bn
+        if k == 3:
+            self.conv1 = nn.Conv2d(1, 64, (1, 3))
+        else:
+            self.conv1 = nn.Conv2d(k, 64, (1, 1))
+        self.conv2 = nn.Conv2d(64, 128, (1, 1))
+        self.conv3 = nn.Conv2d(128, 1024, (1, 1))
+        self.fc1 = nn.Linear(1024, 512)
+        self.fc2 = nn.Linear(512, 256)
+        self.fc3 = nn.Linear(256, k * k)
+        nn.init.zeros_(self.fc3.weight)
+        nn.init.zeros_(self.fc3.bias)
+        if use_bn:
+            self.bn1 = nn.BatchNorm2d(64)
+            self.bn2 = nn.BatchNorm2d(128)
+            self.bn3 = nn.BatchNorm2d(1024)
+            self.bn4 = nn.BatchNorm1d(512)
+            self.bn5 = nn.BatchNorm1d(256)
+
+    def _norm(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        return getattr(self, name)(x) if self.use_bn else x
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = F.relu(self._norm("bn1", self.conv1(x)))
+        x = F.relu(self._norm("bn2", self.conv2(x)))
+        x = F.relu(self._norm("bn3", self.conv3(x)))
+        x = x.amax(dim=(2, 3))
+        x = F.relu(self._norm("bn4", self.fc1(x)))
+        x = F.relu(self._norm("bn5", self.fc2(x)))
+        eye = torch.eye(self.k, dtype=x.dtype, device=x.device).reshape(1, -1)
+        return (self.fc3(x) + eye).view(-1, self.k, self.k)
+
+
+class GatingContext(nn.Module):
+    """Context gating: y * sigmoid(BN(y W))."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.gating_weights = nn.Parameter(torch.randn(dim, dim) / math.sqrt(dim))
+        self.bn1 = nn.BatchNorm1d(dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * torch.sigmoid(self.bn1(x @ self.gating_weights))
+
+
+class NetVLADLoupe(nn.Module):
+    """NetVLAD on (B, N, D) point features, FC to `output_dim` without bias, BN, context gating, L2.
+
+    Soft assignment softmax(BN(x W)) to K clusters; residuals sum_i a_ik x_i - (sum_i a_ik) c_k,
+    each cluster's L2-normalised, flattened in the port's order (feature-major: index d * K + k),
+    L2-normalised again.
+    """
+
+    def __init__(self, feature_size: int = POINT_FEATURES, cluster_size: int = CLUSTERS,
+                 output_dim: int = OUTPUT_DIM):
+        super().__init__()
+        self.feature_size = feature_size
+        self.cluster_size = cluster_size
+        scale = 1 / math.sqrt(feature_size)
+        self.cluster_weights = nn.Parameter(torch.randn(feature_size, cluster_size) * scale)
+        self.cluster_weights2 = nn.Parameter(torch.randn(1, feature_size, cluster_size) * scale)
+        self.hidden1_weights = nn.Parameter(
+            torch.randn(cluster_size * feature_size, output_dim) * scale)
+        self.bn1 = nn.BatchNorm1d(cluster_size)
+        self.bn2 = nn.BatchNorm1d(output_dim)
+        self.context_gating = GatingContext(output_dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, d = x.shape
+        logits = self.bn1((x @ self.cluster_weights).reshape(-1, self.cluster_size))
+        assign = torch.softmax(logits.view(b, n, self.cluster_size), dim=-1)      # (B, N, K)
+        centres = assign.sum(dim=1, keepdim=True) * self.cluster_weights2          # (B, D, K)
+        vlad = (assign.transpose(1, 2) @ x).transpose(1, 2) - centres              # (B, D, K)
+        vlad = F.normalize(vlad, dim=1).reshape(b, d * self.cluster_size)
+        vlad = F.normalize(vlad, dim=1) @ self.hidden1_weights
+        return F.normalize(self.context_gating(self.bn2(vlad)), dim=1)
+
+
+class PointNetFeatures(nn.Module):
+    """The port's PointNetfeat: input T-Net, MLP 3-64-64, feature T-Net, MLP 64-64-128-1024 (BN)."""
+
+    def __init__(self):
+        super().__init__()
+        self.stn = TNet(3, use_bn=False)
+        self.feature_trans = TNet(64, use_bn=False)
+        self.conv1 = nn.Conv2d(1, 64, (1, 3))
+        self.conv2 = nn.Conv2d(64, 64, (1, 1))
+        self.conv3 = nn.Conv2d(64, 64, (1, 1))
+        self.conv4 = nn.Conv2d(64, 128, (1, 1))
+        self.conv5 = nn.Conv2d(128, POINT_FEATURES, (1, 1))
+        self.bn1 = nn.BatchNorm2d(64)
+        self.bn2 = nn.BatchNorm2d(64)
+        self.bn3 = nn.BatchNorm2d(64)
+        self.bn4 = nn.BatchNorm2d(128)
+        self.bn5 = nn.BatchNorm2d(POINT_FEATURES)
+
+    def forward(self, xyz: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) points -> (B, N, 1024) point features."""
+        x = xyz @ self.stn(xyz.unsqueeze(1))
+        x = F.relu(self.bn1(self.conv1(x.unsqueeze(1))))
+        x = F.relu(self.bn2(self.conv2(x)))                                      # (B, 64, N, 1)
+        x = transform_features(x, self.feature_trans(x))
+        x = F.relu(self.bn3(self.conv3(x)))
+        x = F.relu(self.bn4(self.conv4(x)))
+        x = self.bn5(self.conv5(x))
+        return x.squeeze(3).transpose(1, 2)
+
+
+def transform_features(x: torch.Tensor, transform: torch.Tensor) -> torch.Tensor:
+    """(B, C, N, 1) features times a (B, C, C) transform, per point."""
+    return (x.squeeze(3).transpose(1, 2) @ transform).transpose(1, 2).unsqueeze(3)
+
+
+def knn(points: torch.Tensor, k: int) -> torch.Tensor:
+    """(B, N, k) indices of each point's k nearest points in (B, N, C), itself included.
+
+    Each row is ranked by |b|^2 - 2 a.b, the squared distance less the row's constant |a|^2, one
+    cloud at a time to bound memory at N^2 floats.
+    """
+    out = []
+    for p in points:
+        score = torch.addmm((p * p).sum(dim=1)[None, :], p, p.T, alpha=-2)
+        out.append(score.topk(k, dim=1, largest=False).indices)
+    return torch.stack(out)
+
+
+def gather_neighbours(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """(B, C, N, 1) features at (B, N, k) neighbour indices -> (B, C, N, k)."""
+    b, c, n, _ = x.shape
+    flat = index.reshape(b, 1, -1).expand(b, c, -1)
+    return torch.gather(x.reshape(b, c, n), 2, flat).view(b, c, n, index.shape[2])
+
+
+def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
+    """A 1x1 convolution (2C -> C') of the edge features [f_i, f_j - f_i] of (B, C, N, 1) features
+    at (B, N, k) neighbour indices -> (B, C', N, k).
+
+    With W = [W_c, W_d], an edge gives (W_c - W_d) f_i + W_d f_j + b: both terms are computed per
+    point and the second gathered, which spares the convolution over N x k edges.
+    """
+    c = x.shape[1]
+    w = conv.weight
+    own = F.conv2d(x, w[:, :c] - w[:, c:], conv.bias)
+    return own + gather_neighbours(F.conv2d(x, w[:, c:]), near)
+
+
+class LPDFeatures(nn.Module):
+    """LPD-Net's feature network (FN-SF): 13 input channels -> (B, N, 1024) point features."""
+
+    def __init__(self, in_features: int = 10, k: int = GRAPH_K):
+        super().__init__()
+        self.k = k
+        self.stn = TNet(3, use_bn=True)
+        self.conv1 = nn.Conv2d(1, 64, (1, 3 + in_features))
+        self.conv2 = nn.Conv2d(64, 64, (1, 1))
+        self.feature_trans = TNet(64, use_bn=True)
+        self.dg_conv1 = nn.Conv2d(128, 64, (1, 1))
+        self.dg_bn1 = nn.BatchNorm2d(64)
+        self.dg_conv2 = nn.Conv2d(64, 64, (1, 1))
+        self.dg_bn2 = nn.BatchNorm2d(64)
+        self.sn_conv1 = nn.Conv2d(64, 64, (1, 1))
+        self.sn_bn1 = nn.BatchNorm2d(64)
+        self.sn_conv2 = nn.Conv2d(64, 64, (1, 1))
+        self.sn_bn2 = nn.BatchNorm2d(64)
+        self.conv3 = nn.Conv2d(64, 64, (1, 1))
+        self.conv4 = nn.Conv2d(64, 128, (1, 1))
+        self.conv5 = nn.Conv2d(128, POINT_FEATURES, (1, 1))
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 13): xyz, then the ten local features -> (B, N, 1024) point features."""
+        xyz, local = points[..., :3], points[..., 3:]
+        x = torch.cat([xyz @ self.stn(xyz.unsqueeze(1)), local], dim=2)
+        x = F.relu(self.conv1(x.unsqueeze(1)))
+        x = F.relu(self.conv2(x))                                               # (B, 64, N, 1)
+        # feature-space graph: neighbours in the transformed space, edges of the untransformed
+        near = knn(transform_features(x, self.feature_trans(x)).squeeze(3).transpose(1, 2), self.k)
+        x = F.relu(self.dg_bn1(edge_conv(x, near, self.dg_conv1)))
+        x = F.relu(self.dg_bn2(self.dg_conv2(x))).amax(dim=3, keepdim=True)
+        # cartesian graph: neighbours in xyz (before the input transform), their features; the
+        # first 1x1 convolution commutes with the gather.
+        x = gather_neighbours(self.sn_conv1(x), knn(xyz, self.k))
+        x = F.relu(self.sn_bn1(x))
+        x = F.relu(self.sn_bn2(self.sn_conv2(x))).amax(dim=3, keepdim=True)
+        x = F.relu(self.conv3(x))
+        x = F.relu(self.conv4(x))
+        x = F.relu(self.conv5(x))
+        return F.normalize(x.squeeze(3).transpose(1, 2), dim=2)
+
+
+class VladNetwork(nn.Module):
+    """Point features (`point_net`), then the NetVLAD head (`net_vlad`): (B, N, C) points ->
+    (B, 256) L2-normalised descriptors."""
+
+    def __init__(self, point_net: nn.Module):
+        super().__init__()
+        self.point_net = point_net
+        self.net_vlad = NetVLADLoupe()
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        return self.net_vlad(self.point_net(points))
+
+
+NETWORKS = {"pointnetvlad": PointNetFeatures, "lpdnet": LPDFeatures}
+
+
+def build_network(name: str) -> VladNetwork:
+    """PointNetVLAD on (B, N, 3) points in [-1, 1], or LPD-Net on (B, N, 13) points and features."""
+    return VladNetwork(NETWORKS[name]())
