@@ -90,13 +90,13 @@ def local_features(xyz: np.ndarray, ks: tuple[int, ...] = K_RANGE,
                    workers: int = -1) -> tuple[np.ndarray, np.ndarray]:
     """(N, 10) float64 features in FEATURES order, and (N,) the neighbourhood size k of each point.
 
-    Candidate sizes larger than the cloud are left out; a cloud smaller than the smallest raises
-    DataError.
+    Candidate sizes larger than the cloud are left out; in a cloud smaller than the smallest, every
+    point's neighbourhood is the whole cloud. Fewer than 3 points raise DataError.
     """
     xyz = np.asarray(xyz, dtype=np.float64)
-    ks = tuple(k for k in ks if k <= len(xyz))
-    if not ks:
-        raise DataError(f"local features need at least {min(K_RANGE)} points, not {len(xyz)}")
+    if len(xyz) < 3:
+        raise DataError(f"local features need at least 3 distinct points, not {len(xyz)}")
+    ks = tuple(k for k in ks if k <= len(xyz)) or (len(xyz),)
     index = neighbours(xyz, ks[-1], workers)
     cov = covariances(xyz, index, ks)
     lam_all = descending(np.linalg.eigvalsh(cov))
@@ -143,6 +143,12 @@ def normalise(features: np.ndarray) -> np.ndarray:
 
 
 def lpd_input(xyz: np.ndarray, workers: int = -1) -> np.ndarray:
-    """(N, 13) float32: the points, then their ten normalised local features."""
-    features, _ = local_features(xyz, workers=workers)
-    return np.concatenate([xyz, normalise(features)], axis=1).astype(np.float32)
+    """(N, 13) float32: the points, then their ten normalised local features.
+
+    Neighbourhoods are found among the distinct points: the repeats that pad a small cloud get the
+    features of the point they repeat, instead of neighbourhoods made of their own copies.
+    """
+    distinct, inverse = np.unique(xyz, axis=0, return_inverse=True)
+    features, _ = local_features(distinct, workers=workers)
+    local = normalise(features)[inverse.reshape(-1)]
+    return np.concatenate([xyz, local], axis=1).astype(np.float32)

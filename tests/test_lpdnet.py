@@ -146,8 +146,18 @@ def test_features_are_normalised_per_cloud_and_appended_to_the_points():
     assert 0 <= x[:, 12].min() and x[:, 12].max() <= 1
     raw = np.c_[np.ones((5, 9)), np.linspace(0.2, 0.4, 5)]
     np.testing.assert_array_equal(normalise(raw), np.c_[np.zeros((5, 9)), raw[:, 9]])
-    with pytest.raises(DataError, match="at least 20 points"):
-        local_features(xyz[:19])
+    _, k = local_features(xyz[:12])
+    assert (k == 12).all()  # smaller than every candidate: the whole cloud
+    with pytest.raises(DataError, match="at least 3 distinct points"):
+        local_features(xyz[:2])
+
+
+def test_repeats_that_pad_a_cloud_share_the_features_of_their_point():
+    xyz = np.random.default_rng(6).uniform(-1, 1, (150, 3)).astype(np.float32)
+    padded = np.concatenate([xyz, xyz[np.random.default_rng(7).choice(150, 350)]])
+    x = lpd_input(padded)
+    np.testing.assert_array_equal(x[:150], lpd_input(xyz))
+    np.testing.assert_array_equal(x[150:], x[:150][np.random.default_rng(7).choice(150, 350)])
 
 
 # ---- the network -------------------------------------------------------------------------------
