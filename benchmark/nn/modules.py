@@ -15,17 +15,30 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vinebench.nn import functional as SF
+from vinebench.nn import batchstats, functional as SF
 from vinebench.nn.coords import kernel_offsets
 from vinebench.nn.tensor import SparseTensor
 
 
-def kaiming_normal_(kernel: torch.Tensor) -> None:
-    """Kaiming-normal init (fan_out, ReLU gain) of a (K, C_in, C_out) or (C_in, C_out) kernel."""
-    volume = kernel.shape[0] if kernel.dim() == 3 else 1
-    fan_out = kernel.shape[-1] * volume
+def kaiming_normal_(kernel: torch.Tensor, mode: str = "fan_out") -> None:
+    """Kaiming-normal init with the ReLU gain, as MinkowskiEngine's `utils.kaiming_normal_`.
+
+    MinkowskiEngine computes the fans of a (K, C_in, C_out) kernel as (C_in * K, C_out * K), and
+    those of a 2-D kernel (the (C_in, C_out) matrix of a 1x1x1 convolution) as torch does for a
+    Linear weight (C_out, C_in): fan_in = size(1) = C_out and fan_out = size(0) = C_in. So a 1x1x1
+    kernel initialised with mode 'fan_out' gets std sqrt(2 / C_in), not sqrt(2 / C_out).
+    """
+    if kernel.dim() == 2:
+        fan_in, fan_out = kernel.shape[1], kernel.shape[0]
+    elif kernel.dim() == 3:
+        fan_in, fan_out = kernel.shape[1] * kernel.shape[0], kernel.shape[2] * kernel.shape[0]
+    else:
+        raise ValueError(f"a kernel is (K, C_in, C_out) or (C_in, C_out), not {tuple(kernel.shape)}")
+    if mode not in ("fan_in", "fan_out"):
+        raise ValueError(f"mode must be 'fan_in' or 'fan_out', not {mode!r}")
+    fan = fan_in if mode == "fan_in" else fan_out
     with torch.no_grad():
-        kernel.normal_(0.0, math.sqrt(2.0) / math.sqrt(fan_out))
+        kernel.normal_(0.0, math.sqrt(2.0) / math.sqrt(fan))
 
 
 class _ConvolutionBase(nn.Module):
@@ -102,12 +115,23 @@ class ConvolutionTranspose(_ConvolutionBase):
 
 
 class BatchNorm(nn.Module):
+    """BatchNorm over the voxels' features; in training mode under `batchstats.recording()` it
+    logs its batch statistics instead of updating its running ones (see vinebench.nn.batchstats)."""
+
     def __init__(self, num_features: int, eps: float = 1e-5, momentum: float = 0.1):
         super().__init__()
         self.bn = nn.BatchNorm1d(num_features, eps=eps, momentum=momentum)
 
     def forward(self, x: SparseTensor) -> SparseTensor:
-        return x.replace(self.bn(x.features))
+        log = batchstats.active_log()
+        if log is None or not self.training:
+            return x.replace(self.bn(x.features))
+        f = x.features
+        with torch.no_grad():
+            var, mean = torch.var_mean(f.detach(), dim=0, correction=1)
+        log.append((self, mean, var))
+        return x.replace(F.batch_norm(f, None, None, self.bn.weight, self.bn.bias, True, 0.0,
+                                      self.bn.eps))
 
 
 class LayerNorm(nn.Module):
