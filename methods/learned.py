@@ -60,7 +60,8 @@ class LearnedMethod:
     def require_weights(self) -> None:
         if self.weights_hash is None and not self.allow_untrained:
             raise UntrainedError(f"method {self.meta.name} has no trained weights: pass --weights "
-                                 f"PATH (training lands in a later release)")
+                                 f"PATH, or train it with `vinebench train --method "
+                                 f"{self.meta.name} --protocol P`")
 
     # ---- weights -----------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

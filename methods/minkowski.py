@@ -9,13 +9,17 @@ Each cloud is preprocessed as REFERENCE section 1 describes (zero filter, horizo
 centroid and scale 60 normalisation, 0.01 quantisation: all settings), voxelised with the constant
 feature 1, embedded in batches under torch.inference_mode, in eval mode.
 
-Training lands in a later release: until then a learned method refuses to embed without weights.
+The network and its training loss follow the config (see `NETWORK_KEYS`), so the paper's ablations
+are variants: `minkunext+design1..4` and `minkunext_vine+design5..9` (table_design_choices.csv) and
+`minkunext+dim256..16` (table_dimensionality.csv). The methods implement the trainer's interface
+(vinebench.train.interface.Trainable); until weights are loaded or trained they refuse to embed.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,28 +27,50 @@ from vinebench.errors import VinebenchError
 from vinebench.methods.base import MethodEntry, MethodMeta, Progress
 from vinebench.methods.learned import LearnedMethod, UntrainedError, WeightsError
 
+if TYPE_CHECKING:
+    from vinebench.train.losses import LossOptions
+
 __all__ = ["SparseNetMethod", "UntrainedError", "WeightsError", "build", "ENTRIES"]
 
 PREPROCESSING = {"drop_zero": True, "max_range": 60.0, "normalise": True, "scale": 60.0,
                  "quantization_size": 0.01}
-DEFAULTS = {"device": "auto", "batch_size": 8, "threads": None, **PREPROCESSING}
+RUNTIME = {"device": "auto", "batch_size": 8, "threads": None}
+# What the network is and how it trains:
+# - dim: descriptor size;
+# - descriptor: the layer the descriptor comes from: "global" (the full MinkUNeXt's final 1x1x1
+#   convolution; MinkLoc3Dv2's only one) or "intermediate" (GeM after the second transposed
+#   convolution: MinkUNeXt-VINE's pruned network, 192-D);
+# - loss: "tsap", "contrastive" (batch hard), "matryoshka" (TSAP of the nested_dims prefixes),
+#   "multi_tsap" (TSAP of the descriptor + TSAP of second_descriptor), "multi_tsap3" (those two +
+#   contrastive of the descriptor);
+# - second_descriptor: the layer of the multi-loss variants' second term, else None;
+# - nested_dims: the Matryoshka prefixes (the method's nested descriptors when loss is matryoshka).
+NETWORK_KEYS = ("dim", "descriptor", "loss", "second_descriptor", "nested_dims")
+LOSSES = ("tsap", "contrastive", "matryoshka", "multi_tsap", "multi_tsap3")
+LAYERS = ("global", "intermediate")
+INTERMEDIATE_DIM = 192
 
 
 class SparseNetMethod(LearnedMethod):
     """A Minkowski-family network behind the Method interface.
 
     `config` keys: device ('auto' = CUDA when available, else CPU), batch_size (clouds per forward
-    pass), threads (torch CPU threads; None leaves torch's default), and the preprocessing settings
-    drop_zero, max_range, normalise, scale, quantization_size.
+    pass), threads (torch CPU threads; None leaves torch's default), the preprocessing settings
+    drop_zero, max_range, normalise, scale, quantization_size, and the network keys NETWORK_KEYS.
     """
 
     def __init__(self, meta: MethodMeta, config: Mapping[str, Any], *, allow_untrained: bool = False):
-        from vinebench.methods.minkowski_nets import build_network
+        from vinebench.methods.minkowski_nets import build_network, count_parameters
         from vinebench.preprocess import Preprocessing
 
-        super().__init__(meta, config, lambda: build_network(meta.name),
+        _check_network_config(meta.name, config)
+        super().__init__(meta, config, lambda: build_network(meta.name, config),
                          allow_untrained=allow_untrained)
         self.preprocessing = Preprocessing.from_config(self.config)
+        nested = tuple(self.config["nested_dims"]) if self.config["loss"] == "matryoshka" else ()
+        self.meta = replace(meta, dim=int(self.config["dim"]), nested_dims=nested,
+                            params=count_parameters(self.net))
+        self._name = meta.name
 
     # ---- embedding ---------------------------------------------------------------------------
     def voxelise(self, cloud: np.ndarray) -> np.ndarray:
@@ -76,6 +102,101 @@ class SparseNetMethod(LearnedMethod):
                     progress(len(chunk))
         return out
 
+    # ---- training (vinebench.train.interface.Trainable) ---------------------------------------
+    @property
+    def network(self):
+        return self.net
+
+    def initialise(self, seed: int) -> None:
+        """A freshly initialised network, its weights drawn from `seed` (torch's global random
+        state is left as it was)."""
+        import torch
+
+        from vinebench.methods.minkowski_nets import build_network
+
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            net = build_network(self._name, self.config)
+        self.net = net.to(self.device).eval()
+        self.weights_hash = None
+        self.weights_path = None
+
+    def model_config(self) -> dict[str, Any]:
+        """The settings that decide the trained model (not where or how fast it runs)."""
+        return {k: v for k, v in self.config.items() if k not in RUNTIME}
+
+    def training_module(self):
+        from vinebench.methods.minkowski_nets import DescriptorOutputs
+
+        return DescriptorOutputs(self.net, self._loss_layers())
+
+    def training_batch(self, clouds: Sequence[np.ndarray],
+                       augment: Sequence[Callable[[np.ndarray], np.ndarray]] | None = None):
+        """A SparseTensor of the clouds on this method's device; each cloud's points pass through
+        its augmentation (in normalised units) between normalisation and quantisation."""
+        from vinebench.nn import SparseTensor
+
+        pre = self.preprocessing
+        voxels = []
+        for i, cloud in enumerate(clouds):
+            xyz = pre.normalised(pre.filter(cloud))
+            if augment is not None:
+                xyz = augment[i](xyz)
+            voxels.append(pre.quantise(xyz))
+        return SparseTensor.from_voxels(voxels, device=self.device)
+
+    def training_loss(self, options: LossOptions):
+        """The loss of this config, {layer: (n, d) descriptors} -> scalar, with the recipe's loss
+        options (vinebench.train.losses.descriptor_loss)."""
+        from vinebench.train.losses import descriptor_loss
+
+        return descriptor_loss(self.config["loss"], self.config["descriptor"],
+                               self.config["second_descriptor"], self.config["nested_dims"], options)
+
+    def _loss_layers(self) -> tuple[str, ...]:
+        layers = [self.config["descriptor"]]
+        second = self.config["second_descriptor"]
+        if self.config["loss"] in ("multi_tsap", "multi_tsap3") and second not in layers:
+            layers.append(second)
+        return tuple(layers)
+
+
+def _check_network_config(name: str, config: Mapping[str, Any]) -> None:
+    """One-line errors for network settings that do not make a network."""
+    where = f"{name}: setting"
+    missing = [k for k in NETWORK_KEYS if k not in config]
+    if missing:
+        raise VinebenchError(f"{name}: the config lacks {missing[0]!r}")
+    dim, layer, loss = config["dim"], config["descriptor"], config["loss"]
+    second, nested = config["second_descriptor"], config["nested_dims"]
+    if not isinstance(dim, int) or dim < 1:
+        raise VinebenchError(f"{where} dim must be a positive integer, not {dim!r}")
+    if layer not in LAYERS or (name == "minkloc3dv2" and layer != "global"):
+        allowed = ("global",) if name == "minkloc3dv2" else LAYERS
+        raise VinebenchError(f"{where} descriptor={layer!r}: use {' or '.join(allowed)}")
+    if layer == "intermediate" and dim != INTERMEDIATE_DIM:
+        raise VinebenchError(f"{where} dim={dim}: the intermediate descriptor has {INTERMEDIATE_DIM} "
+                             f"dimensions; set descriptor=global for other sizes")
+    if loss not in LOSSES:
+        raise VinebenchError(f"{where} loss={loss!r}: use one of {', '.join(LOSSES)}")
+    multi = loss in ("multi_tsap", "multi_tsap3")
+    if multi and second not in LAYERS:
+        raise VinebenchError(f"{where} loss={loss} needs second_descriptor global or intermediate, "
+                             f"not {second!r}")
+    if not multi and second is not None:
+        raise VinebenchError(f"{where} second_descriptor={second!r} needs loss multi_tsap or "
+                             f"multi_tsap3")
+    if multi and (name == "minkloc3dv2" or layer == "intermediate") and second != layer:
+        raise VinebenchError(f"{where} second_descriptor={second!r}: this network has only the "
+                             f"{layer} descriptor")
+    if loss == "matryoshka":
+        ok = (isinstance(nested, (list, tuple)) and len(nested) > 0
+              and all(isinstance(d, int) for d in nested)
+              and list(nested) == sorted(set(nested)) and 0 < nested[0] and nested[-1] == dim)
+        if not ok:
+            raise VinebenchError(f"{where} nested_dims={nested!r}: give increasing prefix sizes "
+                                 f"ending at dim={dim}")
+
 
 def build(spec: str, config: Mapping[str, Any] | None = None, *, allow_untrained: bool = False,
           **overrides: Any) -> SparseNetMethod:
@@ -93,8 +214,25 @@ def build(spec: str, config: Mapping[str, Any] | None = None, *, allow_untrained
     return SparseNetMethod(entry.meta, full, allow_untrained=allow_untrained)
 
 
-_VARIANTS = {
-    "raw": {"normalise": False},  # ablation: metres, no centroid / scale normalisation
+_RAW = {"raw": {"normalise": False}}  # ablation: metres, no centroid / scale normalisation
+# The design-choice ablations (table_design_choices.csv). 1-4 vary MinkUNeXt's preprocessing and
+# loss; 5-8 train the full network with a 192-D global descriptor and a multi-term loss, the second
+# term on the same global descriptor (5, 7) or on the intermediate one (6); 9 is MinkUNeXt-VINE.
+MINKUNEXT_VARIANTS = {
+    **_RAW,
+    "design1": {"normalise": False, "quantization_size": 0.01},
+    "design2": {"normalise": False, "quantization_size": 0.1},
+    "design3": {},
+    "design4": {"loss": "contrastive"},
+    **{f"dim{d}": {"dim": d} for d in (256, 192, 128, 64, 32, 16)},
+}
+MINKUNEXT_VINE_VARIANTS = {
+    **_RAW,
+    "design5": {"descriptor": "global", "loss": "multi_tsap", "second_descriptor": "global"},
+    "design6": {"descriptor": "global", "loss": "multi_tsap", "second_descriptor": "intermediate"},
+    "design7": {"descriptor": "global", "loss": "multi_tsap3", "second_descriptor": "global"},
+    "design8": {"descriptor": "global", "loss": "matryoshka"},
+    "design9": {},
 }
 
 MINKUNEXT_META = MethodMeta(
@@ -128,13 +266,19 @@ def _factory(meta: MethodMeta):
     return factory
 
 
-def _entry(meta: MethodMeta) -> MethodEntry:
-    return MethodEntry(meta=meta, factory=_factory(meta), defaults=dict(DEFAULTS),
-                       variants=dict(_VARIANTS))
+def _entry(meta: MethodMeta, network: dict[str, Any], variants: dict[str, dict[str, Any]]) -> MethodEntry:
+    defaults = {**RUNTIME, **PREPROCESSING, **network}
+    return MethodEntry(meta=meta, factory=_factory(meta), defaults=defaults, variants=variants)
 
 
-MINKUNEXT = _entry(MINKUNEXT_META)
-MINKUNEXT_VINE = _entry(MINKUNEXT_VINE_META)
-MINKLOC3DV2 = _entry(MINKLOC3DV2_META)
+MINKUNEXT = _entry(MINKUNEXT_META, {"dim": 512, "descriptor": "global", "loss": "tsap",
+                                    "second_descriptor": None, "nested_dims": None},
+                   MINKUNEXT_VARIANTS)
+MINKUNEXT_VINE = _entry(MINKUNEXT_VINE_META, {"dim": 192, "descriptor": "intermediate",
+                                              "loss": "matryoshka", "second_descriptor": None,
+                                              "nested_dims": [64, 128, 192]},
+                        MINKUNEXT_VINE_VARIANTS)
+MINKLOC3DV2 = _entry(MINKLOC3DV2_META, {"dim": 256, "descriptor": "global", "loss": "tsap",
+                                        "second_descriptor": None, "nested_dims": None}, dict(_RAW))
 
 ENTRIES = {"minkunext": MINKUNEXT, "minkunext_vine": MINKUNEXT_VINE, "minkloc3dv2": MINKLOC3DV2}

@@ -10,6 +10,8 @@ the method entries (vinebench.methods.minkowski) import it only when a network i
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import torch
 from torch import nn
@@ -22,12 +24,13 @@ from vinebench.nn.functional import global_avg
 def init_weights(model: nn.Module) -> None:
     """The seed's initialisation: Kaiming-normal (fan_out, ReLU) convolutions, BatchNorm 1 / 0.
 
-    Transposed convolutions keep their default uniform init, as in MinkowskiEngine, where they are
-    not MinkowskiConvolution instances.
+    The fans are MinkowskiEngine's (see vinebench.nn.kaiming_normal_: a 1x1x1 kernel counts as a
+    Linear weight). Transposed convolutions keep their default uniform init, as in MinkowskiEngine,
+    where they are not MinkowskiConvolution instances.
     """
     for m in model.modules():
         if isinstance(m, Convolution):
-            kaiming_normal_(m.kernel)
+            kaiming_normal_(m.kernel, mode="fan_out")
         if isinstance(m, BatchNorm):
             nn.init.constant_(m.bn.weight, 1.0)
             nn.init.constant_(m.bn.bias, 0.0)
@@ -112,13 +115,19 @@ class _MinkUNeXtEncoder(nn.Module):
 
 
 class MinkUNeXt(_MinkUNeXtEncoder):
-    """MinkUNeXt as the seed instantiates it: 512-D GeM descriptor from tensor stride 2.
+    """MinkUNeXt as the seed instantiates it: GeM descriptor ("global", 512-D by default) from the
+    final 1x1x1 convolution at tensor stride 2.
 
     Like the seed, it also builds convtr7p2s2, bntr7 and block8, which forward() never uses; they
-    count in the parameters (43,477,473) and are part of its checkpoints.
+    count in the parameters (43,477,473) and are part of its checkpoints. With
+    `intermediate_head=True` it also pools the output of convtr5p8s2 (tensor stride 4, 192
+    channels: MinkUNeXt-VINE's descriptor) with a GeM of its own, `GeM_pool_intermediate`, as the
+    "intermediate" descriptor of the design-choice variants.
     """
 
-    def __init__(self, in_channels: int = 1, out_channels: int = 512):
+    DESCRIPTOR = "global"
+
+    def __init__(self, in_channels: int = 1, out_channels: int = 512, intermediate_head: bool = False):
         super().__init__()
         p, init = self.PLANES, self.INIT_DIM
         self._build_encoder(in_channels)
@@ -133,19 +142,32 @@ class MinkUNeXt(_MinkUNeXtEncoder):
         self.block8 = make_layer(p[7] + init, p[7])  # unused
         self.final = Convolution(p[7], out_channels, kernel_size=1, bias=True)
         self.GeM_pool = GeM(input_dim=out_channels)
+        if intermediate_head:
+            self.GeM_pool_intermediate = GeM(input_dim=p[5])
         init_weights(self)
 
-    def forward(self, x: SparseTensor) -> torch.Tensor:
+    def descriptors(self, x: SparseTensor) -> dict[str, torch.Tensor]:
         out, out_b1p2, out_b2p4 = self._encode(x)
-        out = self.relu(self.bntr5(self.convtr5p8s2(out)))
+        out = self.convtr5p8s2(out)
+        found = {}
+        if hasattr(self, "GeM_pool_intermediate"):
+            found["intermediate"] = self.GeM_pool_intermediate(out)
+        out = self.relu(self.bntr5(out))
         out = self.block6(cat(out, out_b2p4))
         out = self.relu(self.bntr6(self.convtr6p4s2(out)))
         out = self.block7(cat(out, out_b1p2))
-        return self.GeM_pool(self.final(out))
+        found["global"] = self.GeM_pool(self.final(out))
+        return found
+
+    def forward(self, x: SparseTensor) -> torch.Tensor:
+        return self.descriptors(x)["global"]
 
 
 class MinkUNeXtVINE(_MinkUNeXtEncoder):
-    """MinkUNeXt-VINE: the encoder and first decoder block, one transposed conv, GeM at stride 4."""
+    """MinkUNeXt-VINE: the encoder and first decoder block, one transposed conv, GeM at stride 4
+    (the "intermediate" descriptor)."""
+
+    DESCRIPTOR = "intermediate"
 
     def __init__(self, in_channels: int = 1, out_channels: int = 192):
         super().__init__()
@@ -155,9 +177,12 @@ class MinkUNeXtVINE(_MinkUNeXtEncoder):
         self.GeM_pool = GeM(input_dim=out_channels)
         init_weights(self)
 
-    def forward(self, x: SparseTensor) -> torch.Tensor:
+    def descriptors(self, x: SparseTensor) -> dict[str, torch.Tensor]:
         out, _, _ = self._encode(x)
-        return self.GeM_pool(self.convtr5p8s2(out))
+        return {"intermediate": self.GeM_pool(self.convtr5p8s2(out))}
+
+    def forward(self, x: SparseTensor) -> torch.Tensor:
+        return self.descriptors(x)["intermediate"]
 
 
 # ---- MinkLoc3Dv2 ---------------------------------------------------------------------------------
@@ -264,20 +289,50 @@ class PoolingWrapper(nn.Module):
 class MinkLoc3Dv2(nn.Module):
     """MinkLoc(backbone=MinkFPN(planes 64-128-64-32, ECABasicBlock, 2 top-down), pooling=GeM)."""
 
+    DESCRIPTOR = "global"
+
     def __init__(self, in_channels: int = 1, feature_size: int = 256):
         super().__init__()
         self.backbone = MinkFPN(in_channels, feature_size)
         self.pooling = PoolingWrapper(feature_size, feature_size)
 
+    def descriptors(self, x: SparseTensor) -> dict[str, torch.Tensor]:
+        return {"global": self.forward(x)}
+
     def forward(self, x: SparseTensor) -> torch.Tensor:
         return self.pooling(self.backbone(x))
 
 
-NETWORKS = {"minkunext": MinkUNeXt, "minkunext_vine": MinkUNeXtVINE, "minkloc3dv2": MinkLoc3Dv2}
+class DescriptorOutputs(nn.Module):
+    """The module a trainer optimises: a network's named descriptors that its loss needs.
+
+    forward(batch) -> {name: (batch size, dim) tensor}; the network keeps its own parameter names
+    (`net.` is only this wrapper's prefix), so `net.state_dict()` is the trained checkpoint.
+    """
+
+    def __init__(self, net: nn.Module, names: tuple[str, ...]):
+        super().__init__()
+        self.net = net
+        self.names = names
+
+    def forward(self, x: SparseTensor) -> dict[str, torch.Tensor]:
+        found = self.net.descriptors(x)
+        return {name: found[name] for name in self.names}
 
 
-def build_network(name: str) -> nn.Module:
-    return NETWORKS[name]()
+def build_network(name: str, config: Mapping[str, Any] | None = None) -> nn.Module:
+    """The network of Minkowski-family method `name` for its config (the entry's defaults when
+    None): keys `dim`, `descriptor` ("global": the full MinkUNeXt, "intermediate": MinkUNeXt-VINE's
+    pruned network) and `second_descriptor`."""
+    from vinebench.methods.minkowski import ENTRIES
+
+    cfg = ENTRIES[name].config_for() if config is None else config
+    dim = int(cfg["dim"])
+    if name == "minkloc3dv2":
+        return MinkLoc3Dv2(feature_size=dim)
+    if cfg["descriptor"] == "intermediate":
+        return MinkUNeXtVINE(out_channels=dim)
+    return MinkUNeXt(out_channels=dim, intermediate_head=cfg.get("second_descriptor") == "intermediate")
 
 
 def count_parameters(model: nn.Module) -> int:
