@@ -1,0 +1,66 @@
+"""`vinebench train --method M --protocol P`: train a learned method on a protocol's training sets.
+
+One model per distinct training set of the protocol's cells, kept in the model store (the cache
+folder, or --out DIR). Under `torchrun --nproc_per_node N -m vinebench train ...` the processes
+train one model together with DistributedDataParallel.
+
+Unless OMP_WAIT_POLICY is set, it is set to PASSIVE before torch loads: OpenMP threads that spin
+while they wait make training several times slower on a CPU shared with other processes (measured
+3x to 10x on a loaded 2-core machine), and cost little when the CPU is free.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def register(sub) -> None:
+    from vinebench.commands.run import add_data_options
+
+    p = sub.add_parser("train", help="train a learned method on a protocol's training split(s)")
+    p.add_argument("--method", required=True, help="learned method, name or name+variant")
+    p.add_argument("--protocol", required=True, help="protocol whose cells' training sets are used")
+    add_data_options(p)
+    p.add_argument("--recipe", default="auto",
+                   help="auto (paper on CUDA, cpu otherwise), paper, cpu or smoke (default: %(default)s)")
+    p.add_argument("--epochs", type=int, help="epochs (the recipe's milestones follow)")
+    p.add_argument("--batch-size", type=int, help="elements per batch (an even number >= 4)")
+    p.add_argument("--seed", type=int, help="training seed (default: the recipe's)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                   help="where to train (default: %(default)s)")
+    p.add_argument("--out", type=Path, help="model store folder (default: <cache folder>/models)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted training")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read once, when torch loads OpenMP
+    from vinebench.errors import VinebenchError
+    from vinebench.nn.runtime import resolve_device
+    from vinebench.registry import protocol
+    from vinebench.runner import open_data
+    from vinebench.train.cells import train_protocol
+    from vinebench.train.distributed import leave, local_device, process_group
+    from vinebench.train.modelstore import ModelStore
+
+    for flag, value in (("--epochs", args.epochs), ("--batch-size", args.batch_size)):
+        if value is not None and value < 1:
+            raise VinebenchError(f"{flag} {value}: give a positive number")
+    device = local_device(args.device)
+    group = process_group(resolve_device(device))
+    say = print if group.main else (lambda text: None)
+    try:
+        store = open_data(args.data, protocol(args.protocol).dataset, args.preset)
+        outcomes = train_protocol(
+            args.method, args.protocol, store, recipe=args.recipe, epochs=args.epochs,
+            batch_size=args.batch_size, seed=args.seed, device=device, models=ModelStore(args.out),
+            resume=args.resume, quiet=args.quiet, group=group, say=say)
+    finally:
+        leave(group)
+    for o in outcomes:
+        rec = o.model.record
+        state = "already trained" if o.model.reused else f"trained in {rec['train_seconds']:.0f} s"
+        say(f"{', '.join(o.cells)}: {state}, sha256 {o.model.sha256[:16]}: {o.model.weights}")
+    return 0

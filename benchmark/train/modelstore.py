@@ -1,0 +1,121 @@
+"""The trained-model store: one folder per training, keyed by what decides the trained weights.
+
+The key is (method spec, hash of the method's model config, hash of the training split, training
+plan: recipe name, seed and the hash of its settings). The split hash covers each training scan's
+content hash and position (vinebench.train.tuples.TrainingSet.hash), so a changed scan, position or
+radius makes a new key and a stale model is never reused. Layout, under
+`<cache folder>/models` (vinebench.paths.cache_dir()) unless another root is given::
+
+    <method>/<recipe>-seed<seed>-<key digest>/
+        checkpoint.pth   the last complete epoch, while training (removed at the end)
+        model.pth        the final network state dict (what `load_weights` reads)
+        model.json       the record: key, plan, method config, split, history, sha256 of model.pth
+
+model.pth and model.json are written atomically, model.json last: a folder whose model.json names
+the sha256 of its model.pth holds a complete model; anything else is an unfinished training.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import re
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from vinebench.atomic import atomic_write_bytes, atomic_write_text
+from vinebench.errors import VinebenchError
+from vinebench.hashing import config_hash
+from vinebench.paths import cache_dir
+
+MODEL_SCHEMA = 1
+WEIGHTS_FILE = "model.pth"
+RECORD_FILE = "model.json"
+CHECKPOINT_FILE = "checkpoint.pth"
+
+
+class ModelStoreError(VinebenchError):
+    """A model folder whose files do not agree."""
+
+
+@dataclass(frozen=True)
+class ModelKey:
+    method: str
+    config_hash: str
+    split_hash: str
+    recipe: str
+    seed: int
+    plan_hash: str
+
+    @property
+    def digest(self) -> str:
+        return config_hash(asdict(self))
+
+    @property
+    def folder(self) -> str:
+        method = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.method)
+        return f"{method}/{self.recipe}-seed{self.seed}-{self.digest}"
+
+
+@dataclass(frozen=True)
+class TrainedModel:
+    key: ModelKey
+    folder: Path
+    weights: Path
+    sha256: str
+    record: dict
+    reused: bool
+
+
+class ModelStore:
+    def __init__(self, root: Path | str | None = None):
+        self.root = Path(root) if root is not None else cache_dir() / "models"
+
+    def folder(self, key: ModelKey) -> Path:
+        return self.root / key.folder
+
+    def checkpoint(self, key: ModelKey) -> Path:
+        return self.folder(key) / CHECKPOINT_FILE
+
+    def lookup(self, key: ModelKey) -> TrainedModel | None:
+        """The complete model of `key`, or None; a model.pth that does not match its record is an
+        error naming the folder."""
+        folder = self.folder(key)
+        record_path, weights = folder / RECORD_FILE, folder / WEIGHTS_FILE
+        if not record_path.is_file():
+            return None
+        try:
+            record = json.loads(record_path.read_text())
+            sha = record["weights"]["sha256"]
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ModelStoreError(f"model record {record_path} is unreadable ({exc}): delete "
+                                  f"{folder} to train the model again") from None
+        if record.get("key") != asdict(key):
+            raise ModelStoreError(f"model record {record_path} names another training: delete "
+                                  f"{folder} to train the model again")
+        if not weights.is_file() or _sha256(weights.read_bytes()) != sha:
+            raise ModelStoreError(f"{weights} is missing or does not match the sha256 in "
+                                  f"{record_path}: delete {folder} to train the model again")
+        return TrainedModel(key, folder, weights, sha, record, reused=True)
+
+    def publish(self, key: ModelKey, state_dict: dict[str, Any], record: dict) -> TrainedModel:
+        """Write the final weights and their record, and remove the training checkpoint."""
+        import torch
+
+        folder = self.folder(key)
+        buffer = io.BytesIO()
+        torch.save(state_dict, buffer)
+        data = buffer.getvalue()
+        sha = _sha256(data)
+        atomic_write_bytes(folder / WEIGHTS_FILE, data)
+        full = {"schema": MODEL_SCHEMA, "key": asdict(key), **record,
+                "weights": {"file": WEIGHTS_FILE, "sha256": sha, "bytes": len(data)}}
+        atomic_write_text(folder / RECORD_FILE, json.dumps(full, indent=2) + "\n")
+        self.checkpoint(key).unlink(missing_ok=True)
+        return TrainedModel(key, folder, folder / WEIGHTS_FILE, sha, full, reused=False)
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()

@@ -1,0 +1,194 @@
+"""Training recipes: named sets of training settings, per method.
+
+A `Recipe` maps method specs to `TrainSettings`; `Recipe.plan(spec)` resolves the settings of one
+method (an entry for 'name+variant', else for 'name', else the recipe's default) into a
+`TrainingPlan`, the frozen, JSON-able description of one training that result records keep and
+that keys the trained model.
+
+- `paper`: the published settings. MinkUNeXt-VINE (and its variants): the seed's, batch 2048 in
+  chunks of 4, 200 epochs, Adam lr 1e-3, weight decay 1e-4, MultiStepLR [75, 150] x 0.1, seed 42.
+  MinkUNeXt: its own code's (400 epochs, milestones [250, 350], chunks of 4), except its ablation
+  variants (design*, dim*), which the seed trained with its 200-epoch schedule. MinkLoc3Dv2: its
+  baseline config (batch 2048 in chunks of 128, 400 epochs, milestones [250, 350]).
+- `cpu`: a reduced budget for a 2-core machine (see `CPU` below for how it was measured).
+- `smoke`: a few small batches, for tests and CI.
+- `auto`: `paper` on a CUDA device, `cpu` otherwise.
+
+Methods with other optimisers, schedules or losses (PointNetVLAD, LPD-Net: Adam 5e-5, x0.9 every
+5 epochs down to 1e-5, lazy quadruplet loss) get entries of their own: `Schedule(kind="step")`
+covers their schedule, and a method's loss reads the options it needs from `TrainSettings.loss`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+
+from vinebench.errors import UnknownNameError, VinebenchError
+from vinebench.hashing import config_hash
+from vinebench.train.losses import LossOptions
+
+SCHEDULES = ("multistep", "step")
+OPTIMIZERS = ("adam",)
+
+
+class RecipeError(VinebenchError):
+    """A recipe that does not exist or has no settings for a method."""
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The learning rate of each epoch (numbered from 0).
+
+    multistep: lr * gamma ** (milestones passed), torch's MultiStepLR stepped once per epoch;
+    step: max(lr * gamma ** (epoch // every), floor), PointNetVLAD's staircase decay.
+    """
+
+    kind: str = "multistep"
+    milestones: tuple[int, ...] = ()
+    gamma: float = 0.1
+    every: int = 1
+    floor: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in SCHEDULES:
+            raise RecipeError(f"schedule kind {self.kind!r}: use one of {', '.join(SCHEDULES)}")
+        if self.every < 1:
+            raise RecipeError(f"schedule step every {self.every} epochs: give a positive number")
+
+    def lr(self, base: float, epoch: int) -> float:
+        if self.kind == "multistep":
+            return base * self.gamma ** sum(1 for m in self.milestones if m <= epoch)
+        return max(base * self.gamma ** (epoch // self.every), self.floor)
+
+    def stretched(self, old_epochs: int, new_epochs: int) -> Schedule:
+        """The milestones moved in proportion to a new number of epochs."""
+        if self.kind != "multistep" or old_epochs == new_epochs:
+            return self
+        return replace(self, milestones=tuple(max(1, round(m * new_epochs / old_epochs))
+                                              for m in self.milestones))
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """How one method trains: optimiser, schedule, batches, loss options.
+
+    `batch_size` elements per batch (pairs from the sampler), embedded `chunk` at a time by
+    multistage backprop; `max_batches` caps the batches of an epoch (None: the whole epoch).
+    """
+
+    epochs: int
+    batch_size: int
+    chunk: int
+    lr: float
+    weight_decay: float
+    schedule: Schedule
+    optimizer: str = "adam"
+    max_batches: int | None = None
+    augment: bool = True
+    loss: LossOptions = field(default_factory=LossOptions)
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1:
+            raise RecipeError(f"epochs must be positive, not {self.epochs}")
+        if self.batch_size < 4 or self.batch_size % 2:
+            raise RecipeError(f"batch size {self.batch_size}: give an even number of at least 4 "
+                              "(batches are made of positive pairs)")
+        if self.chunk < 1:
+            raise RecipeError(f"chunk must be positive, not {self.chunk}")
+        if self.optimizer not in OPTIMIZERS:
+            raise RecipeError(f"optimizer {self.optimizer!r}: use one of {', '.join(OPTIMIZERS)}")
+
+
+@dataclass(frozen=True)
+class TrainingPlan:
+    """One method's training under a recipe: what a record keeps and what keys the model."""
+
+    recipe: str
+    method: str
+    seed: int
+    settings: TrainSettings
+
+    def to_json(self) -> dict:
+        return json.loads(json.dumps(asdict(self)))
+
+    def hash(self) -> str:
+        return config_hash(self.to_json())
+
+    def lr(self, epoch: int) -> float:
+        return self.settings.schedule.lr(self.settings.lr, epoch)
+
+    def with_overrides(self, epochs: int | None = None, batch_size: int | None = None,
+                       seed: int | None = None) -> TrainingPlan:
+        """The plan with --epochs (milestones stretched to match), --batch-size, --seed."""
+        s = self.settings
+        if epochs is not None and epochs != s.epochs:
+            s = replace(s, epochs=epochs, schedule=s.schedule.stretched(s.epochs, epochs))
+        if batch_size is not None:
+            s = replace(s, batch_size=batch_size)
+        return replace(self, settings=s, seed=self.seed if seed is None else seed)
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    description: str
+    seed: int
+    methods: tuple[tuple[str, TrainSettings], ...] = ()
+    default: TrainSettings | None = None
+
+    def settings_for(self, spec: str) -> TrainSettings:
+        table = dict(self.methods)
+        name = spec.partition("+")[0]
+        for key in (spec, name):
+            if key in table:
+                return table[key]
+        if self.default is None:
+            raise RecipeError(f"recipe {self.name!r} has no settings for method {name!r} (it has "
+                              f"{', '.join(sorted({k.partition('+')[0] for k in table}))}): use "
+                              "--recipe cpu or smoke")
+        return self.default
+
+    def plan(self, spec: str) -> TrainingPlan:
+        return TrainingPlan(self.name, spec, self.seed, self.settings_for(spec))
+
+
+def _multistep(*milestones: int) -> Schedule:
+    return Schedule("multistep", tuple(milestones), 0.1)
+
+
+_ADAM = {"lr": 1e-3, "weight_decay": 1e-4}
+_SEED_VINE = TrainSettings(epochs=200, batch_size=2048, chunk=4, schedule=_multistep(75, 150), **_ADAM)
+_MINKUNEXT = TrainSettings(epochs=400, batch_size=2048, chunk=4, schedule=_multistep(250, 350), **_ADAM)
+_MINKLOC3DV2 = TrainSettings(epochs=400, batch_size=2048, chunk=128, schedule=_multistep(250, 350),
+                             **_ADAM)
+_ABLATIONS = tuple((f"minkunext+{v}", _SEED_VINE)
+                   for v in (*(f"design{i}" for i in range(1, 5)),
+                             *(f"dim{d}" for d in (256, 192, 128, 64, 32, 16))))
+
+PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt and MinkLoc3Dv2 code)", seed=42,
+               methods=(("minkunext_vine", _SEED_VINE), ("minkunext", _MINKUNEXT), *_ABLATIONS,
+                        ("minkloc3dv2", _MINKLOC3DV2)))
+
+# Calibrated on the default TEMPO-VINE twin's tempo_livox_zones (4,275 training scans) on the
+# 2-core machine: see the README's training section for the measured time and recall.
+CPU = Recipe("cpu", "a reduced budget for a 2-core CPU: small batches, few epochs", seed=42,
+             default=TrainSettings(epochs=8, batch_size=64, chunk=16, max_batches=3,
+                                   schedule=_multistep(6), **_ADAM))
+# Twelve batches of 32: on the tiny twin, MinkUNeXt-VINE's Recall@1 rises clearly (a higher
+# learning rate than the paper's makes up for the few steps).
+SMOKE = Recipe("smoke", "tests and CI: a few small batches on the tiny twin", seed=42,
+               default=TrainSettings(epochs=3, batch_size=32, chunk=16, max_batches=4,
+                                     schedule=_multistep(), lr=3e-3, weight_decay=1e-4))
+
+RECIPES: dict[str, Recipe] = {r.name: r for r in (PAPER, CPU, SMOKE)}
+RECIPE_NAMES = ("auto", *RECIPES)
+
+
+def recipe(name: str, device_type: str = "cpu") -> Recipe:
+    """The recipe called `name`; 'auto' is paper on a CUDA device and cpu otherwise."""
+    if name == "auto":
+        name = "paper" if device_type == "cuda" else "cpu"
+    if name not in RECIPES:
+        raise UnknownNameError(f"unknown recipe {name!r}: use one of {', '.join(RECIPE_NAMES)}")
+    return RECIPES[name]
