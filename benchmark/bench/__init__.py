@@ -8,4 +8,5 @@ MODULES = (
     "vinebench.bench.latency",
     "vinebench.bench.engine",
     "vinebench.bench.verify",
+    "vinebench.bench.train",
 )
