@@ -59,7 +59,7 @@ HEAVY = ("pandas", "scipy", "sklearn", "torch", "open3d")
 
 
 @pytest.mark.parametrize("argv", [["list", "methods"], ["list", "protocols"], ["--help"],
-                                  ["--version"]])
+                                  ["--version"], ["train", "--help"], ["bench", "train", "--help"]])
 def test_the_command_line_answers_cheap_commands_without_heavy_imports(argv):
     # The console script's own path: parse, run, exit, then report what got imported.
     code = ("import json, sys\n"

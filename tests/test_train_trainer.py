@@ -158,15 +158,6 @@ def test_cli_refuses_a_split_without_positive_pairs(tmp_path):
     assert code == 2 and "within the positive radius 7 m" in err and err.count("\n") == 1
 
 
-def test_the_train_command_parser_imports_nothing_heavy():
-    code = ("import sys\n"
-            "import vinebench.commands.train as t, argparse\n"
-            "t.register(argparse.ArgumentParser().add_subparsers())\n"
-            "heavy = [m for m in ('torch', 'pandas', 'sklearn') if m in sys.modules]\n"
-            "assert not heavy, heavy\n")
-    subprocess.run([sys.executable, "-c", code], check=True)
-
-
 def test_python_dash_m_vinebench_train_shows_its_options():
     out = subprocess.run([sys.executable, "-m", "vinebench", "train", "--help"], check=True,
                          capture_output=True, text=True).stdout

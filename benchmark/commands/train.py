@@ -5,8 +5,8 @@ folder, or --out DIR). Under `torchrun --nproc_per_node N -m vinebench train ...
 train one model together with DistributedDataParallel.
 
 Unless OMP_WAIT_POLICY is set, it is set to PASSIVE before torch loads: OpenMP threads that spin
-while they wait make training several times slower on a CPU shared with other processes (measured
-3x to 10x on a loaded 2-core machine), and cost little when the CPU is free.
+while they wait made training steps 2.5 to 4 times slower (and embedding up to 10 times) on a
+2-core machine shared with other processes.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ def main(args) -> int:
     from vinebench.nn.runtime import resolve_device
     from vinebench.registry import protocol
     from vinebench.runner import open_data
+    from vinebench.synth.presets import preset
     from vinebench.train.cells import train_protocol
     from vinebench.train.distributed import leave, local_device, process_group
     from vinebench.train.modelstore import ModelStore
@@ -52,7 +53,7 @@ def main(args) -> int:
     group = process_group(resolve_device(device))
     say = print if group.main else (lambda text: None)
     try:
-        store = open_data(args.data, protocol(args.protocol).dataset, args.preset)
+        store = open_data(args.data, protocol(args.protocol).dataset, preset(args.preset))
         outcomes = train_protocol(
             args.method, args.protocol, store, recipe=args.recipe, epochs=args.epochs,
             batch_size=args.batch_size, seed=args.seed, device=device, models=ModelStore(args.out),

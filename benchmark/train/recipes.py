@@ -173,8 +173,8 @@ PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt and MinkLoc3Dv2
 # Calibrated on the default TEMPO-VINE twin's tempo_livox_zones (4,275 training scans) on the
 # 2-core machine: see the README's training section for the measured time and recall.
 CPU = Recipe("cpu", "a reduced budget for a 2-core CPU: small batches, few epochs", seed=42,
-             default=TrainSettings(epochs=8, batch_size=64, chunk=16, max_batches=3,
-                                   schedule=_multistep(6), **_ADAM))
+             default=TrainSettings(epochs=4, batch_size=48, chunk=16, max_batches=24,
+                                   schedule=_multistep(3), lr=3e-3, weight_decay=1e-4))
 # Twelve batches of 32: on the tiny twin, MinkUNeXt-VINE's Recall@1 rises clearly (a higher
 # learning rate than the paper's makes up for the few steps).
 SMOKE = Recipe("smoke", "tests and CI: a few small batches on the tiny twin", seed=42,
