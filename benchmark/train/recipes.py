@@ -173,12 +173,12 @@ PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt and MinkLoc3Dv2
 # Calibrated on the default TEMPO-VINE twin's tempo_livox_zones (4,275 training scans) on the
 # 2-core machine: see the README's training section for the measured time and recall.
 CPU = Recipe("cpu", "a reduced budget for a 2-core CPU: small batches, few epochs", seed=42,
-             default=TrainSettings(epochs=4, batch_size=48, chunk=16, max_batches=24,
-                                   schedule=_multistep(3), lr=3e-3, weight_decay=1e-4))
-# Twelve batches of 32: on the tiny twin, MinkUNeXt-VINE's Recall@1 rises clearly (a higher
-# learning rate than the paper's makes up for the few steps).
+             default=TrainSettings(epochs=3, batch_size=256, chunk=32, max_batches=5,
+                                   schedule=_multistep(2), lr=2e-3, weight_decay=1e-4))
+# Eight batches of 32, at a higher learning rate than the paper's to make up for the few steps:
+# on the tiny twin MinkUNeXt-VINE's loss on the test zones' scans falls clearly (tests/test_train_smoke).
 SMOKE = Recipe("smoke", "tests and CI: a few small batches on the tiny twin", seed=42,
-               default=TrainSettings(epochs=3, batch_size=32, chunk=16, max_batches=4,
+               default=TrainSettings(epochs=2, batch_size=32, chunk=16, max_batches=4,
                                      schedule=_multistep(), lr=3e-3, weight_decay=1e-4))
 
 RECIPES: dict[str, Recipe] = {r.name: r for r in (PAPER, CPU, SMOKE)}

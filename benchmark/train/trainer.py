@@ -62,7 +62,11 @@ def train(method: Trainable, store: DatasetStore, data: TrainingSet, plan: Train
 
 
 class _Run:
-    def __init__(self, method, store, data, plan, models, key, identity, group, quiet, say):
+    """One training from its first (or resumed) epoch to the published model."""
+
+    def __init__(self, method: Trainable, store: DatasetStore, data: TrainingSet, plan: TrainingPlan,
+                 models: ModelStore, key: ModelKey, identity: dict, group: Group, quiet: bool,
+                 say: Callable[[str], None]):
         self.method, self.store, self.data, self.plan = method, store, data, plan
         self.models, self.key, self.identity, self.group = models, key, identity, group
         self.quiet, self.say = quiet or not group.main, say
