@@ -172,7 +172,7 @@ def read_index(root: Path) -> tuple[dict, pd.DataFrame]:
     try:
         data = index_path.read_bytes()
     except FileNotFoundError:
-        if json.loads((root / STORE_FILE).read_text()).get("index") != meta["index"]:
+        if _committed_index(root) != meta["index"]:
             raise _Gone() from None  # a writer committed a new version meanwhile
         raise DataError(f"index {index_path} named by {root / STORE_FILE} is missing: restore it or "
                         "re-create the store") from None
@@ -185,6 +185,13 @@ def read_index(root: Path) -> tuple[dict, pd.DataFrame]:
                         f"restore it or re-create the store (`vinebench data verify {root}` checks "
                         "the whole store)")
     return meta, parse_index(data, index_path, root)
+
+
+def _committed_index(root: Path) -> str | None:
+    try:
+        return json.loads((root / STORE_FILE).read_text()).get("index")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def parse_index(data: bytes, index_path: Path, root: Path) -> pd.DataFrame:
