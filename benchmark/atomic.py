@@ -4,10 +4,14 @@ permissions the user's umask gives (temporary files start private)."""
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from vinebench.errors import FileSystemError, file_system_error
+from vinebench.tempdirs import make_temp_dir
 
 TMP_MARK = ".tmp-"
 
@@ -74,3 +78,40 @@ def check_writable(path: Path | str, what: str, fix: str = "") -> Path:
     except OSError as exc:
         raise FileSystemError(f"{what} {path} cannot be written to ({exc.strerror}): {fix}") from None
     return path
+
+
+def check_new_folder(path: Path | str, what: str) -> Path:
+    """Refuse a `path` that is a file or a folder with something in it: a folder that will be
+    built whole (`new_folder`) must be absent or empty."""
+    path = Path(path)
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise FileSystemError(f"{what} {path} exists and is not empty: pass a new folder")
+    return path
+
+
+def build_dir(parent: Path, prefix: str, what: str) -> Path:
+    """A new temporary folder in `parent` (created if need be) to build something in, with the
+    permissions the umask gives; the leftovers of killed processes there are removed first."""
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = make_temp_dir(parent, prefix)
+    except OSError as exc:
+        raise file_system_error(exc, f"write {what} into", parent) from None
+    as_umask_allows(tmp, directory=True)
+    return tmp
+
+
+@contextmanager
+def new_folder(path: Path | str, prefix: str, what: str) -> Iterator[Path]:
+    """Build the folder `path` whole or not at all: the block writes into a temporary sibling,
+    renamed to `path` when the block ends; on an error, Ctrl-C or SIGTERM the sibling is removed
+    and `path` stays as it was (absent or empty)."""
+    path = check_new_folder(path, what)
+    tmp = build_dir(path.parent, prefix, what)
+    try:
+        yield tmp
+        if path.exists():
+            path.rmdir()
+        os.replace(tmp, path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

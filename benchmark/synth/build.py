@@ -22,16 +22,15 @@ from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 
-from vinebench.atomic import as_umask_allows
+from vinebench.atomic import build_dir, new_folder
 from vinebench.data.store import STORE_FILE, DatasetStore
-from vinebench.errors import DataError, VinebenchError, file_system_error
+from vinebench.errors import DataError
 from vinebench.locks import exclusive
 from vinebench.paths import cache_dir, writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.sites import DATASETS, SENSORS
 from vinebench.synth.campaigns import campaigns
 from vinebench.synth.presets import Preset, preset as get_preset
-from vinebench.tempdirs import make_temp_dir
 
 GENERATOR = "vinebench.synth"
 # Bump whenever a change alters the bags or scans a preset and seed produce (it keys the cache).
@@ -214,17 +213,9 @@ def generate(dataset: str, out: Path | str, preset: Preset | str = "default", se
     _check(dataset)
     p = get_preset(preset)
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise VinebenchError(f"--out {out} exists and is not empty: pass a new folder")
-    tmp = _build_folder(out.parent, f".{out.name}.synth-")
-    try:
+    with new_folder(out, f".{out.name}.synth-", "--out") as tmp:
         build(dataset, tmp, p, seed, workers=workers, quiet=quiet, keep_bags=keep_bags,
               only=only)
-        if out.exists():
-            out.rmdir()
-        os.replace(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return DatasetStore.open(out / "store")
 
 
@@ -233,15 +224,8 @@ def cache_key(dataset: str, p: Preset, seed: int) -> str:
 
 
 def _build_folder(parent: Path, prefix: str) -> Path:
-    """A temporary folder to build a twin in, beside where it will be renamed to (leftovers of
-    killed builds are removed first), with the permissions the umask gives."""
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = make_temp_dir(parent, prefix)
-    except OSError as exc:
-        raise file_system_error(exc, "write the synthetic twin into", parent) from None
-    as_umask_allows(tmp, directory=True)
-    return tmp
+    """A temporary folder to build a twin in, beside where it will be renamed to."""
+    return build_dir(parent, prefix, "the synthetic twin")
 
 
 def _valid(target: Path, dataset: str, p: Preset, seed: int) -> bool:
