@@ -20,7 +20,8 @@ from vinebench.errors import RecordError, VinebenchError
 from vinebench.eval.evaluate import Descriptors, Evaluation, Ranker, evaluate, needed_rows
 from vinebench.eval.ranking import rank
 from vinebench.hashing import code_hash, config_hash
-from vinebench.methods.base import Learned, Method, MethodEntry, Reranking, device_of
+from vinebench.methods.base import (SIMILARITIES, DescriptorsByScan, Learned, Method, MethodEntry,
+                                    Reranking, device_of)
 from vinebench.paths import writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.protocols.base import Protocol
@@ -47,6 +48,8 @@ class RunOptions:
     device: str | None = None
     preset: Preset = PRESETS["default"]
     verify: bool = True  # check every scan read against its checksum (off only to time the check)
+    descriptors: Path | None = None  # `precomputed`: the file holding one descriptor per scan
+    similarity: str | None = None    # `precomputed`: how those descriptors are compared
 
 
 @dataclass(frozen=True)
@@ -132,8 +135,12 @@ class Embedded:
     descriptors: Descriptors
     dropped: int
     from_cache: int
+    from_file: bool = False  # looked up by scan id (DescriptorsByScan), none embedded
 
     def counts(self) -> dict:
+        if self.from_file:
+            return {"scans_embedded": 0, "scans_from_cache": 0,
+                    "scans_from_file": int(len(self.descriptors.rows))}
         return {"scans_embedded": int(len(self.descriptors.rows) - self.from_cache),
                 "scans_from_cache": int(self.from_cache)}
 
@@ -145,7 +152,8 @@ def resolve(opts: RunOptions) -> Cell:
     name, variant = parse_method_spec(opts.method)
     entry = method_entry(name)
     protocol = get_protocol(opts.protocol)
-    config = entry.config_for(variant, **_device_override(entry, opts.device))
+    config = entry.config_for(variant, **_device_override(entry, opts.device),
+                              **_descriptor_override(entry, opts))
     if opts.weights is not None:
         if not entry.meta.learned:
             raise VinebenchError(f"method {name!r} is {entry.meta.kind} and takes no --weights")
@@ -182,7 +190,8 @@ def record_inputs(cell: Cell, method: Method, store: DatasetStore) -> Inputs:
         method={"name": cell.name, "variant": cell.variant, "spec": cell.spec, "family": meta.family,
                 "kind": meta.kind, "dim": int(method.meta.dim), "similarity": method.meta.similarity,
                 "params": meta.params, "config": cell.config, "config_hash": config_hash(cell.config),
-                "weights_hash": weights_hash},
+                "weights_hash": weights_hash,
+                **({"descriptors": method.source} if isinstance(method, DescriptorsByScan) else {})},
         protocol={"name": cell.protocol.name, "kind": cell.protocol.kind,
                   "hash": cell.protocol.hash(), "config": cell.protocol.config()},
         dataset={"name": store.dataset, "fingerprint": store.fingerprint,
@@ -201,7 +210,10 @@ def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
 def embed_needed(method: Method, store: DatasetStore, table, rows: np.ndarray, inputs: Inputs,
                  opts: RunOptions) -> Embedded:
     """Descriptors of the table rows some pair uses, through the descriptor cache unless the run
-    turns it off."""
+    turns it off; a method holding its descriptors by scan id gives them itself."""
+    if isinstance(method, DescriptorsByScan):
+        vectors = method.descriptors_of(table["scan_id"].to_numpy()[rows].tolist())
+        return Embedded(Descriptors(rows, vectors), dropped=0, from_cache=0, from_file=True)
     cache = DescriptorCache() if opts.cache else None
     try:
         vectors, dropped, from_cache = embed_rows(method, store, table, rows, cache, opts.quiet,
@@ -309,6 +321,30 @@ def _device_override(entry, device: str | None) -> dict:
     if device == "cuda":
         raise VinebenchError(f"method {entry.meta.name!r} runs on the CPU only; leave out --device cuda")
     return {}
+
+
+def _descriptor_override(entry: MethodEntry, opts: RunOptions) -> dict:
+    """--descriptors FILE and --similarity: given exactly when the method reads its descriptors
+    from a file (`precomputed`), whose SHA-256 then keys the config."""
+    from vinebench.interop.descriptors import file_sha256
+
+    name = entry.meta.name
+    given = [flag for flag, value in (("--descriptors", opts.descriptors),
+                                      ("--similarity", opts.similarity)) if value is not None]
+    if "descriptors" not in entry.defaults:
+        if given:
+            raise VinebenchError(f"{given[0]} is for --method precomputed; method {name!r} computes "
+                                 f"its own descriptors: leave {given[0]} out")
+        return {}
+    if opts.descriptors is None:
+        raise VinebenchError(f"method {name!r} needs --descriptors FILE: one descriptor per scan in "
+                             "a .npy, .npz or .h5 file (README, 'Descriptors computed elsewhere')")
+    if opts.similarity not in SIMILARITIES:
+        given_as = "" if opts.similarity is None else f", not {opts.similarity!r}"
+        raise VinebenchError(f"method {name!r} needs --similarity {' or '.join(SIMILARITIES)}"
+                             f"{given_as}: how its descriptors are compared")
+    path = Path(opts.descriptors).absolute()
+    return {"descriptors": str(path), "similarity": opts.similarity, "sha256": file_sha256(path)}
 
 
 def _seed_everything(seed: int) -> None:

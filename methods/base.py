@@ -6,13 +6,14 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, get_args, runtime_checkable
 
 import numpy as np
 
 from vinebench.errors import UnknownNameError, unknown_name
 
 Similarity = Literal["euclidean", "cosine"]
+SIMILARITIES: tuple[str, ...] = get_args(Similarity)
 InputKind = Literal["voxels", "points4096", "raw"]
 Progress = Callable[[int], None]
 
@@ -31,9 +32,12 @@ class MethodMeta:
     params: int | None = None
     citation: str = ""
     description: str = ""
+    external: bool = False  # descriptors computed outside vinebench and read from a file
 
     @property
     def kind(self) -> str:
+        if self.external:
+            return "external"
         return "learned" if self.learned else "handcrafted"
 
 
@@ -103,6 +107,23 @@ class Learned(Protocol):
     def state_dict(self) -> dict[str, Any]: ...
 
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@runtime_checkable
+class DescriptorsByScan(Protocol):
+    """A method that holds its descriptors by scan id instead of computing them from clouds
+    (`precomputed`): the runner reads no cloud and caches nothing for it.
+
+    `source` says where the descriptors came from; a result record keeps it as
+    `method.descriptors`.
+    """
+
+    source: dict[str, Any]
+
+    def descriptors_of(self, scan_ids: Sequence[str]) -> np.ndarray:
+        """(len(scan_ids), meta.dim) float32, row i the descriptor of scan_ids[i]; exactly these
+        scans, or a VinebenchError naming the first scan missing or extra."""
+        ...
 
 
 def device_of(method: Method) -> str:

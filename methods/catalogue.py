@@ -9,4 +9,5 @@ ENTRIES: dict[str, str] = {
     "minkloc3dv2": "vinebench.methods.minkowski:MINKLOC3DV2",
     "pointnetvlad": "vinebench.methods.pointnetvlad:ENTRY",
     "lpdnet": "vinebench.methods.lpdnet:ENTRY",
+    "precomputed": "vinebench.methods.precomputed:ENTRY",
 }

@@ -34,6 +34,10 @@ def register(sub) -> None:
                         "always: recompute; never: keep any existing record")
     p.add_argument("--weights", type=Path, help="checkpoint of a learned method")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="where a learned method runs")
+    p.add_argument("--descriptors", type=Path, help="with --method precomputed: one descriptor per "
+                                                    "scan, computed elsewhere (.npy, .npz, .h5)")
+    p.add_argument("--similarity", choices=("euclidean", "cosine"),
+                   help="with --method precomputed: how the descriptors are compared")
     p.add_argument("--no-cache", action="store_true", help="embed everything anew, keep no descriptors")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=main)
@@ -62,7 +66,8 @@ def main(args) -> int:
     outcome = run(RunOptions(method=args.method, protocol=args.protocol, data=args.data,
                              out=args.out, seed=args.seed, overwrite=args.overwrite,
                              quiet=args.quiet, cache=not args.no_cache, weights=args.weights,
-                             device=args.device, preset=preset(args.preset)))
+                             device=args.device, preset=preset(args.preset),
+                             descriptors=args.descriptors, similarity=args.similarity))
     rec = outcome.record
     if outcome.reused:
         print(f"record {outcome.path} is complete; nothing to do (--overwrite always recomputes it)")
