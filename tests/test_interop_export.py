@@ -221,3 +221,11 @@ def test_export_checks_its_out_before_it_opens_any_data(tmp_path, monkeypatch, c
     assert main(["export", "--protocol", "tempo_livox_zones", "--format", "pnv",
                  "--out", str(tmp_path / "full")]) == 2
     assert "exists and is not empty" in capsys.readouterr().err
+
+
+def test_a_protocol_of_another_dataset_is_refused_in_one_line(exported, tmp_path, capsys):
+    _, store, _ = exported
+    assert main(["export", "--protocol", "blt_zones", "--data", str(store.root), "--format",
+                 "pnv", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "needs blt scans" in err and err.count("\n") == 1 and not (tmp_path / "out").exists()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from typing import Any, BinaryIO, NamedTuple
 
 import numpy as np
@@ -61,38 +61,31 @@ class PickleStream:
     def close(self) -> None:
         self._f.write(_STOP)
 
-    @contextmanager
-    def dict(self) -> Iterator[Callable[[Any, Any], None]]:
+    def dict(self) -> AbstractContextManager[Callable[[Any, Any], None]]:
         """A dict whose items are given one at a time: `with stream.dict() as put: put(k, v)`."""
-        count = 0
+        return self._streamed(_EMPTY_DICT, _SETITEMS)
 
-        def put(key: Any, value: Any) -> None:
-            nonlocal count
-            self.write(key)
-            self.write(value)
-            count += 1
-            if count % BATCH == 0:
-                self._f.write(_SETITEMS + _MARK)
-
-        self._f.write(_EMPTY_DICT + _MARK)
-        yield put
-        self._f.write(_SETITEMS)
+    def list(self) -> AbstractContextManager[Callable[[Any], None]]:
+        """A list whose items are given one at a time: `with stream.list() as append: append(v)`."""
+        return self._streamed(_EMPTY_LIST, _APPENDS)
 
     @contextmanager
-    def list(self) -> Iterator[Callable[[Any], None]]:
-        """A list whose items are given one at a time: `with stream.list() as append: append(v)`."""
+    def _streamed(self, empty: bytes, add: bytes) -> Iterator[Callable[..., None]]:
+        """A container filled by `add` (SETITEMS or APPENDS) from what was written since the
+        last mark: the yielded function writes one item (a key and a value, or a value)."""
         count = 0
 
-        def append(value: Any) -> None:
+        def item(*values: Any) -> None:
             nonlocal count
-            self.write(value)
+            for value in values:
+                self.write(value)
             count += 1
             if count % BATCH == 0:
-                self._f.write(_APPENDS + _MARK)
+                self._f.write(add + _MARK)
 
-        self._f.write(_EMPTY_LIST + _MARK)
-        yield append
-        self._f.write(_APPENDS)
+        self._f.write(empty + _MARK)
+        yield item
+        self._f.write(add)
 
     def write(self, value: Any) -> None:
         f = self._f
