@@ -134,13 +134,16 @@ def _cloud_paths(table: pd.DataFrame) -> dict[str, np.ndarray]:
 
 
 def _cell_folders(labels: list[str]) -> list[str]:
-    """A folder name for each cell label (letters, digits, '.', '_', '-'), distinct."""
+    """A folder name for each cell label (letters, digits, '.', '_', '-'), distinct, and none
+    the name of the clouds' folder."""
     names: list[str] = []
+    taken = {CLOUDS["pnv"].split("/")[0]}
     for label in labels:
         name = re.sub(r"[^A-Za-z0-9._-]+", "_", label.replace("->", "_to_")).strip("._-") or "cell"
         base, n = name, 2
-        while name in names:
+        while name in taken:
             name, n = f"{base}_{n}", n + 1
+        taken.add(name)
         names.append(name)
     return names
 
