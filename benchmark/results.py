@@ -2,20 +2,36 @@
 
 A record is written only when its run is complete, through a temporary file and a rename, so a
 reader never sees half of one.
+
+Schema 2 keeps the per-pair and per-query detail in a compressed sidecar beside the JSON,
+`<method>.detail-<sha>.json.gz`: for every pair of every split its label, database size, skipped
+queries and the first-hit rank of each evaluated query (`first_hit`, and `prefix_first_hit` per
+Matryoshka size). The JSON names the sidecar and its SHA-256 under `detail`; the sidecar is written
+first under its content-named path, then the JSON, whose rename commits both. `load` reads both and
+returns the whole record, every pair's metrics derived from its ranks, exactly as the run made it.
+Schema 1 records (every pair's metrics inline, no ranks) are still read.
 """
 
 from __future__ import annotations
 
+import gzip
+import hashlib
 import json
 import math
-from collections.abc import Iterator
+import zlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from vinebench.atomic import TMP_MARK, atomic_write_text
+from vinebench.atomic import TMP_MARK, atomic_write_bytes, atomic_write_text
 from vinebench.errors import RecordError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_SCHEMAS = (1, 2)
+DETAIL_MARK = ".detail-"
+DETAIL_SUFFIX = ".json.gz"
+# What the sidecar keeps of each pair; the pair's metrics are derived from these.
+_DETAIL_KEYS = ("label", "n_database", "queries_skipped", "first_hit")
 N_RECALL = 25
 # What `--overwrite` does with an existing record: keep it, recompute it, or reuse it when its
 # inputs are the same.
@@ -59,11 +75,7 @@ def _check_recall(where: str, value: Any) -> None:
 
 def validate(record: Any, where: str) -> dict:
     """The record if it is well-formed; otherwise a RecordError naming `where` and the problem."""
-    if not isinstance(record, dict):
-        raise RecordError(f"{where}: a record must be a JSON object")
-    if record.get("schema_version") != SCHEMA_VERSION:
-        raise RecordError(f"{where}: schema_version {record.get('schema_version')!r}, expected "
-                          f"{SCHEMA_VERSION}: rerun it with --overwrite always")
+    _check_schema(record, where)
     for key, kind in _REQUIRED.items():
         if key not in record:
             raise RecordError(f"{where}: field {key!r} is missing")
@@ -78,33 +90,189 @@ def validate(record: Any, where: str) -> dict:
     if r1 is not None and not (0 <= r1 <= 100 and math.isfinite(r1)):
         raise RecordError(f"{where}: recall_at_1pct {r1!r} is not a percentage")
     for split in record["splits"]:
+        if not isinstance(split, dict) or not isinstance(split.get("pairs", []), list):
+            raise RecordError(f"{where}: every split must be an object with a list of pairs")
         for pair in split.get("pairs", []):
             _check_recall(f"{where} (pair {pair.get('label')!r})", pair.get("recall_at"))
+            if record["schema_version"] >= 2:
+                hits = pair.get("first_hit")
+                ranks = [hits, *(pair.get("prefix_first_hit") or {}).values()]
+                if not all(isinstance(r, list) and len(r) == pair.get("queries_evaluated")
+                           for r in ranks):
+                    raise RecordError(f"{where} (pair {pair.get('label')!r}): first_hit and "
+                                      "prefix_first_hit must hold one rank per evaluated query")
     return record
 
 
+def _check_schema(record: Any, where: str) -> None:
+    if not isinstance(record, dict):
+        raise RecordError(f"{where}: a record must be a JSON object")
+    version = record.get("schema_version")
+    if version not in READABLE_SCHEMAS:
+        fix = ("upgrade vinebench to read it" if isinstance(version, int) and version > SCHEMA_VERSION
+               else "rerun it with --overwrite always")
+        raise RecordError(f"{where}: schema_version {version!r}, this vinebench reads "
+                          f"{', '.join(map(str, READABLE_SCHEMAS))}: {fix}")
+
+
 def load(path: Path | str) -> dict:
+    """The record at `path`, with its sidecar's detail (schema 2), validated."""
+    return _load(Path(path), retry=True)
+
+
+def _load(path: Path, retry: bool) -> dict:
+    where = f"record {path}"
+    record = _read_json(path)
+    _check_schema(record, where)
+    if record["schema_version"] >= 2:
+        detail = record.get("detail")
+        try:
+            record = _with_detail(record, path)
+        except FileNotFoundError:
+            # A writer may have replaced the record (and removed this sidecar) since it was read.
+            again = _read_json(path) if retry else None
+            if not isinstance(again, dict) or again.get("detail") == detail:
+                raise RecordError(f"{where}: its detail file {_detail_path(path, detail)} is missing: "
+                                  "put it back beside the record or rerun with --overwrite always") from None
+            return _load(path, retry=False)
+    return validate(record, where)
+
+
+def save(path: Path, record: dict) -> None:
+    """Write the record's sidecar, then its JSON (the commit), then remove sidecars it replaced."""
     path = Path(path)
+    validate(record, f"record for {path}")
+    if record["schema_version"] != SCHEMA_VERSION:
+        raise RecordError(f"record for {path}: only schema_version {SCHEMA_VERSION} is written")
+    detail = _detail_bytes(record)
+    digest = hashlib.sha256(detail).hexdigest()
+    sidecar = path.with_name(f"{path.stem}{DETAIL_MARK}{digest[:16]}{DETAIL_SUFFIX}")
+    existed = sidecar.exists()
+    if not existed:
+        atomic_write_bytes(sidecar, detail)
+    doc = {**record, "splits": [{k: v for k, v in split.items() if k != "pairs"}
+                                for split in record["splits"]],
+           "detail": {"file": sidecar.name, "sha256": digest, "bytes": len(detail)}}
     try:
-        record = json.loads(path.read_text())
+        atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    except BaseException:
+        if not existed:
+            sidecar.unlink(missing_ok=True)
+        raise
+    for old in detail_files(path):
+        if old != sidecar:
+            old.unlink(missing_ok=True)
+
+
+def detail_files(path: Path) -> list[Path]:
+    """The sidecar files beside record `path` (normally one)."""
+    prefix = f"{path.stem}{DETAIL_MARK}"
+    if not path.parent.is_dir():
+        return []
+    return sorted(p for p in path.parent.iterdir()
+                  if p.name.startswith(prefix) and p.name.endswith(DETAIL_SUFFIX)
+                  and TMP_MARK not in p.name)
+
+
+def iter_records(root: Path | str, on_error: Callable[[Path, RecordError], None] | None = None
+                 ) -> Iterator[tuple[Path, dict]]:
+    """Every record under `root`, with its detail, validated, in path order (temporary files and
+    sidecars skipped). A file that is not a valid record raises, or with `on_error` is passed to
+    it and skipped."""
+    for path in sorted(Path(root).rglob("*.json")):
+        if TMP_MARK in path.name:
+            continue
+        try:
+            record = load(path)
+        except RecordError as exc:
+            if on_error is None:
+                raise
+            on_error(path, exc)
+            continue
+        yield path, record
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
     except OSError as exc:
         raise RecordError(f"record {path} cannot be read: {exc.strerror}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise RecordError(f"record {path} is not valid JSON ({exc}): delete it or rerun with "
                           "--overwrite always") from None
-    return validate(record, f"record {path}")
 
 
-def save(path: Path, record: dict) -> None:
-    validate(record, f"record for {path}")
-    atomic_write_text(path, json.dumps(record, indent=1, allow_nan=False) + "\n")
+def _detail_path(path: Path, detail: Any) -> Path:
+    name = detail.get("file") if isinstance(detail, dict) else None
+    if not isinstance(name, str) or Path(name).name != name or not name.startswith(
+            f"{path.stem}{DETAIL_MARK}"):
+        raise RecordError(f"record {path}: field 'detail' must name its sidecar "
+                          f"{path.stem}{DETAIL_MARK}<sha>{DETAIL_SUFFIX}: rerun with --overwrite always")
+    return path.with_name(name)
 
 
-def iter_records(root: Path | str) -> Iterator[tuple[Path, dict]]:
-    """Every record under `root`, validated, in path order (temporary files skipped)."""
-    for path in sorted(Path(root).rglob("*.json")):
-        if TMP_MARK not in path.name:
-            yield path, load(path)
+def _detail_bytes(record: dict) -> bytes:
+    splits = []
+    for split in record["splits"]:
+        pairs = []
+        for pair in split["pairs"]:
+            kept = {key: pair[key] for key in _DETAIL_KEYS}
+            if "prefix_first_hit" in pair:
+                kept["prefix_first_hit"] = pair["prefix_first_hit"]
+            pairs.append(kept)
+        splits.append({"label": split["label"], "pairs": pairs})
+    text = json.dumps({"schema_version": SCHEMA_VERSION, "splits": splits}, separators=(",", ":"))
+    return gzip.compress(text.encode("utf-8"), compresslevel=9, mtime=0)
+
+
+def _with_detail(record: dict, path: Path) -> dict:
+    """The record with each split's pairs rebuilt from the sidecar; RecordError when damaged,
+    FileNotFoundError when it is not there."""
+    from vinebench.eval.metrics import MISS, from_first_hit
+
+    info = record.get("detail")
+    sidecar = _detail_path(path, info)
+    try:
+        data = sidecar.read_bytes()
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise RecordError(f"detail file {sidecar} of record {path} cannot be read: "
+                          f"{exc.strerror}") from None
+
+    def damaged(why: str) -> RecordError:
+        return RecordError(f"detail file {sidecar} of record {path} is damaged ({why}): "
+                           "rerun the record with --overwrite always")
+
+    if hashlib.sha256(data).hexdigest() != info.get("sha256"):
+        raise damaged("its SHA-256 differs from the record's")
+    try:
+        detail = json.loads(gzip.decompress(data))
+    except (OSError, EOFError, zlib.error, ValueError) as exc:
+        raise damaged(str(exc)) from None
+    splits = record.get("splits")
+    if (not isinstance(detail, dict) or not isinstance(splits, list)
+            or [s.get("label") for s in detail.get("splits", [])] != [
+                s.get("label") if isinstance(s, dict) else None for s in splits]):
+        raise damaged("its splits are not the record's")
+    rebuilt = []
+    for split, kept in zip(splits, detail["splits"]):
+        try:
+            pairs = []
+            for p in kept["pairs"]:
+                if not all(isinstance(r, int) and r >= MISS for r in p["first_hit"]):
+                    raise ValueError("first_hit must hold ranks >= -1")
+                pair = from_first_hit(p["label"], p["first_hit"], p["n_database"],
+                                      p["queries_skipped"]).to_dict()
+                if "prefix_first_hit" in p:
+                    pair["prefix_first_hit"] = p["prefix_first_hit"]
+                pairs.append(pair)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise damaged(f"a pair of split {split.get('label')!r} is malformed: {exc}") from None
+        if sum(p["queries_evaluated"] for p in pairs) != split.get("queries_evaluated"):
+            raise damaged(f"split {split.get('label')!r} counts other queries than the record")
+        rebuilt.append({**split, "pairs": pairs})
+    return {k: v for k, v in record.items() if k != "detail"} | {"splits": rebuilt}
 
 
 def same_inputs(record: dict, method: dict, protocol: dict, dataset: dict) -> list[str]:

@@ -51,7 +51,9 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split], descriptors: Descript
              ranker: Ranker, dim: int, nested_dims: Sequence[int] = (),
              quiet: bool = False) -> Evaluation:
     """Rank and score every pair with the full descriptor, and with the first d dimensions for
-    each Matryoshka size d in `nested_dims` (whose last is the full size)."""
+    each Matryoshka size d in `nested_dims` (whose last is the full size). Each pair keeps the
+    first-hit rank of every evaluated query (`first_hit`), and of every prefix
+    (`prefix_first_hit`, by size) when the method has them."""
     xy = table[["easting", "northing"]].to_numpy(np.float64)
     dims = list(nested_dims) or [int(dim)]
     full = dims[-1]
@@ -67,12 +69,17 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split], descriptors: Descript
                     ranked = ranker(db[:, :d], q[:, :d], k)
                     per_dim[d].append(pair_metrics(pair.label, ranked, matches, len(pair.database)))
                 advance(1)
-            own = per_dim[full][-len(split.pairs):]
+            first = len(per_dim[full]) - len(split.pairs)
+            own = per_dim[full][first:]
+            pairs = [p.to_dict() for p in own]
+            if nested_dims:
+                for i, pair in enumerate(pairs):
+                    pair["prefix_first_hit"] = {str(d): per_dim[d][first + i].first_hit for d in dims}
             split_docs.append({"label": split.label, "train": int(len(split.train)),
                                "leakage": leakage(table, split),
                                "positive_radius": split.positive_radius,
                                "tuple_radii": list(split.tuple_radii), **vars(summarise(own)),
-                               "pairs": [p.to_dict() for p in own]})
+                               "pairs": pairs})
     prefixes = {}
     if nested_dims:
         for d in dims:

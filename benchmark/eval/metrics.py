@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -25,7 +25,12 @@ def needed_k(n_database: int) -> int:
 
 @dataclass
 class PairMetrics:
-    """Metrics of one (database, query set) pair. Recalls are percentages."""
+    """Metrics of one (database, query set) pair. Recalls are percentages.
+
+    `first_hit` holds, for each evaluated query in query order, the 0-based rank of its first true
+    match among the retrieved database scans, or MISS when none was retrieved: every metric of the
+    pair is a function of it and `n_database` (see `from_first_hit`).
+    """
 
     label: str
     n_database: int
@@ -34,9 +39,13 @@ class PairMetrics:
     recall_at: list[float] | None = None
     recall_at_1pct: float | None = None
     mrr: float | None = None
+    first_hit: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+MISS = -1  # first_hit of a query whose true matches were all ranked past the retrieved k
 
 
 def pair_metrics(label: str, ranked: np.ndarray, matches: Sequence[np.ndarray],
@@ -50,25 +59,36 @@ def pair_metrics(label: str, ranked: np.ndarray, matches: Sequence[np.ndarray],
     if len(ranked) != len(matches):
         raise ValueError(f"{len(ranked)} rankings for {len(matches)} queries")
     has_match = np.array([len(m) > 0 for m in matches], dtype=bool)
-    evaluated = int(has_match.sum())
-    skipped = len(matches) - evaluated
-    if evaluated == 0:
-        return PairMetrics(label, n_database, 0, skipped)
-    k = ranked.shape[1]
+    skipped = len(matches) - int(has_match.sum())
+    if not has_match.any():
+        return from_first_hit(label, np.empty(0, np.int64), n_database, skipped)
     # One membership test for all queries: (query, database index) pairs packed into one key.
     rows = np.flatnonzero(has_match)
     width = int(max(n_database, ranked.max(initial=-1) + 1))
     true_keys = np.concatenate([i * width + np.asarray(matches[i], np.int64) for i in rows])
     hits = np.isin(rows[:, None] * width + ranked[rows], true_keys)
-    first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), np.inf)
-    ns = np.arange(1, MAX_N + 1)
-    recall = [(first_hit < n).mean() * 100.0 for n in ns]
-    top = min(one_percent(n_database), k)
-    r1pct = float((first_hit < top).mean() * 100.0)
-    within = first_hit < min(MAX_N, k)
-    rr = np.where(within, 1.0 / (np.where(within, first_hit, 0) + 1.0), 0.0)
-    return PairMetrics(label, n_database, evaluated, skipped, [float(r) for r in recall], r1pct,
-                       float(rr.mean()))
+    first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), MISS)
+    return from_first_hit(label, first_hit, n_database, skipped)
+
+
+def from_first_hit(label: str, first_hit: np.ndarray | Sequence[int], n_database: int,
+                   queries_skipped: int) -> PairMetrics:
+    """A pair's metrics from the first-hit rank of each evaluated query (MISS: not retrieved).
+
+    A rank is always below the number retrieved, k = needed_k(n_database), so Recall@N and
+    Recall@1% need no k: a hit within min(N, k) is a hit within N.
+    """
+    first_hit = np.asarray(first_hit, dtype=np.int64)
+    evaluated = len(first_hit)
+    if evaluated == 0:
+        return PairMetrics(label, n_database, 0, queries_skipped)
+    ranks = np.where(first_hit == MISS, np.inf, first_hit)
+    recall = (ranks[:, None] < np.arange(1, MAX_N + 1)).mean(axis=0) * 100.0
+    r1pct = float((ranks < one_percent(n_database)).mean() * 100.0)
+    within = ranks < MAX_N
+    rr = np.where(within, 1.0 / (np.where(within, ranks, 0) + 1.0), 0.0)
+    return PairMetrics(label, n_database, evaluated, queries_skipped, [float(r) for r in recall],
+                       r1pct, float(rr.mean()), [int(r) for r in first_hit])
 
 
 @dataclass
