@@ -107,6 +107,9 @@ def validate(record: Any, where: str) -> dict:
 def _check_schema(record: Any, where: str) -> None:
     if not isinstance(record, dict):
         raise RecordError(f"{where}: a record must be a JSON object")
+    if "schema_version" not in record:
+        raise RecordError(f"{where}: not a result record (it has no schema_version): move it out "
+                          "of the results folder")
     version = record.get("schema_version")
     if version not in READABLE_SCHEMAS:
         fix = ("upgrade vinebench to read it" if isinstance(version, int) and version > SCHEMA_VERSION

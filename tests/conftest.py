@@ -66,3 +66,14 @@ def zone_store(tmp_path) -> Path:
     line = np.c_[np.full(30, cx), cy - 29 + 2.0 * np.arange(30)]
     return make_store(tmp_path / "store", {("2024-02-15", "run1"): line,
                                            ("2024-02-15", "run2"): line + [0.5, 0.3]})
+
+
+@pytest.fixture(scope="session")
+def sample_report(tmp_path_factory) -> Path:
+    """A whole report, with intervals, of hand-made records covering every part of it."""
+    from report_records import sample_results
+    from vinebench.report.build import build_report
+
+    root = tmp_path_factory.mktemp("sample")
+    build_report([sample_results(root / "results")], root / "reports", ci=True)
+    return root / "reports"

@@ -96,3 +96,36 @@ def zone_record(spec: str = "scan_context", protocol: str = "tempo_livox_zones",
     The databases hold 250 scans, so Recall@1% looks at the first 2: 75 % and 100 %, mean 87.5 %."""
     return record(spec, protocol, {protocol: [("run1 <- run2", [0, 0, 1, M], 250),
                                               ("run2 <- run1", [0, 0, 0, 0], 250)]}, **kw)
+
+
+def latency_doc(path: Path) -> Path:
+    """A `vinebench bench latency` output of two methods at three sizes."""
+    rows = [{"method": m, "points": p, "voxels": p, "median_ms": ms * p / 4096, "min_ms": ms,
+             "vs_first": 1.0, "device": "cpu", "input": "seed"}
+            for m, ms in (("minkunext_vine", 40.0), ("minkunext", 90.0)) for p in (2048, 4096, 8192)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"benchmark": "latency", "date": "2026-01-02T03:04:05Z",
+                                "machine": {}, "rows": rows}))
+    return path
+
+
+def sample_results(root: Path) -> Path:
+    """Records for every part of the report: zone records of three methods on two datasets,
+    seasonal matrices, a design choice, Matryoshka prefixes, and a latency run."""
+    save(root, zone_record())
+    save(root, zone_record("random", synthetic=True))
+    save(root, zone_record("minkunext_vine", recipe="cpu"))
+    save(root, zone_record("scan_context", "blt_zones"))
+    save(root, zone_record("random", "blt_zones"))
+    for protocol, labels in (("tempo_livox_months", ["february", "march", "may", "june_last", "september"]),
+                             ("tempo_livox_packages", ["early", "mid", "late"])):
+        cells = {f"{a}->{b}": [(f"{a}->{b}", [0, 0, 1, 4, M][: 2 + (i + j) % 4], 120)]
+                 for i, a in enumerate(labels) for j, b in enumerate(labels)}
+        save(root, record("minkunext_vine", protocol, cells, recipe="paper"))
+    save(root, record("minkunext+design3", "tempo_livox_run2", {"february": [("f", [0, 2, 7, M], 300)]}))
+    save(root, record("minkunext_vine+design9", "tempo_livox_run2", {"february": [("f", [0, 0, 1, 30], 3000)]}))
+    months = {c: [(c, [0, 1, 2, M], 200, {64: [1, 2, M, M], 128: [0, 2, 3, M], 192: [0, 1, 2, M]})]
+              for c in ("february", "may", "june_last")}
+    save(root, record("minkunext_vine", "tempo_livox_run2_months", months, nested=(64, 128, 192)))
+    latency_doc(root / "bench" / "latency.json")
+    return root

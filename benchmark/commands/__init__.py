@@ -7,4 +7,5 @@ MODULES = (
     "vinebench.commands.suite",
     "vinebench.commands.bench",
     "vinebench.commands.data",
+    "vinebench.commands.report",
 )

@@ -1,0 +1,18 @@
+"""`vinebench report`: the paper's tables and figures and the leaderboard, regenerated from result
+records. A pure function of the records: the same records give the same files, byte for byte.
+
+inputs      the records and latency benchmarks under the results folders, bad files set aside
+aggregate   the numbers of a cell (a record, one of its splits, one descriptor prefix), with the
+            bootstrap interval: the one place any number of a table or the leaderboard comes from
+paper       the seed paper's published tables (package data in paper/)
+tables      the tables, as plain rows; render writes them as Markdown, LaTeX and CSV
+figures     heatmaps, Recall@N curves and latency, with matplotlib
+leaderboard the method x protocol standings and the static page reports/index.html
+build       all of it into the output folder
+"""
+
+# What --only and --format accept (here, so that the command line lists them without importing
+# the report's modules).
+PARTS = ("backbones", "params", "dimensionality", "prefixes", "design", "months", "packages",
+         "latency", "records", "curves", "leaderboard")
+FORMATS = ("md", "tex", "csv", "html", "png", "pdf")

@@ -1,0 +1,85 @@
+"""The files of a whole report: reproducible byte for byte, figures that show something at the
+size they are drawn, LaTeX that compiles, a page that needs no network."""
+
+import re
+import subprocess
+
+import numpy as np
+import pytest
+
+from report_records import sample_results
+from report_tools import need
+from vinebench.report.build import build_report
+
+
+def test_the_same_records_give_the_same_files_byte_for_byte(sample_report, tmp_path):
+    again = tmp_path / "again"
+    build_report([sample_results(tmp_path / "results")], again, ci=True)
+    ours = sorted(p.relative_to(sample_report) for p in sample_report.rglob("*") if p.is_file())
+    theirs = sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
+    assert ours == theirs
+    suffixes = {p.suffix for p in ours}
+    assert {".md", ".tex", ".csv", ".html", ".png", ".pdf"} <= suffixes
+    differ = [str(p) for p in ours if (sample_report / p).read_bytes() != (again / p).read_bytes()]
+    assert differ == []
+
+
+def test_every_part_is_written(sample_report):
+    tables = {p.stem for p in (sample_report / "tables").glob("*.md")}
+    assert tables == {"backbones", "params", "dimensionality", "prefixes", "design", "months",
+                      "packages", "latency", "records"}
+    figures = sorted(p.stem for p in (sample_report / "figures").glob("*.png"))
+    assert figures == sorted(
+        ["curves-blt_zones", "curves-design", "curves-tempo_livox_run2", "curves-tempo_livox_zones",
+         "latency", "heatmap-tempo_livox_months-paper", "heatmap-tempo_livox_packages-paper",
+         "heatmap-tempo_livox_months-minkunext_vine-3", "heatmap-tempo_livox_packages-minkunext_vine-4"])
+    assert {p.stem for p in (sample_report / "figures").glob("*.pdf")} == set(figures)
+    for name in ("leaderboard.md", "leaderboard.csv", "leaderboard.tex", "index.html", "report.md"):
+        assert (sample_report / name).stat().st_size > 500
+    report = (sample_report / "report.md").read_text()
+    assert "](figures/heatmap-tempo_livox_months-paper.png)" in report
+
+
+@pytest.mark.parametrize("name, size", [
+    ("heatmap-tempo_livox_months-paper", (1590, 780)),       # 5 x 5, the paper's row only
+    ("heatmap-tempo_livox_months-minkunext_vine-3", (1590, 1485)),  # ours above the paper's
+    ("heatmap-tempo_livox_packages-paper", (1218, 594)),
+    ("curves-tempo_livox_zones", (1125, 720)),
+    ("latency", (1125, 720)),
+])
+def test_figures_are_images_of_the_expected_size_that_show_something(sample_report, name, size):
+    from matplotlib.image import imread
+
+    image = imread(sample_report / "figures" / f"{name}.png")
+    assert (image.shape[1], image.shape[0]) == size
+    rgb = image[..., :3]
+    ink = (rgb < 0.9).any(axis=-1).mean()
+    assert ink > 0.02, f"{name}: only {ink:.1%} of the pixels are drawn"
+    packed = (rgb * 255).astype(np.uint32) @ np.array([1 << 16, 1 << 8, 1], np.uint32)
+    assert len(np.unique(packed)) > 50  # colours, not a flat fill
+    assert (sample_report / "figures" / f"{name}.pdf").read_bytes().startswith(b"%PDF")
+
+
+def test_the_page_opens_from_disk_without_network(sample_report):
+    page = (sample_report / "index.html").read_text()
+    assert not re.search(r"(src|href)=\"(https?:)?//", page)
+    assert "<script src" not in page and "<link rel=\"stylesheet\"" not in page
+    assert 'src="figures/latency.png"' in page and (sample_report / "figures" / "latency.png").exists()
+    assert page.count('<section class="record" id="rec-') == 10
+
+
+def test_every_table_compiles_with_pdflatex(sample_report, tmp_path):
+    (pdflatex,) = need("pdflatex")
+    inputs = sorted((sample_report / "tables").glob("*.tex")) + [sample_report / "leaderboard.tex"]
+    doc = tmp_path / "tables.tex"
+    doc.write_text("\\documentclass{article}\n\\usepackage[margin=2cm]{geometry}\n"
+                   "\\usepackage{booktabs,graphicx}\n\\begin{document}\n"
+                   + "".join(f"\\input{{{p}}}\n\\clearpage\n" for p in inputs)
+                   + "\\end{document}\n")
+    done = subprocess.run([pdflatex, "-interaction=nonstopmode", "-halt-on-error", doc.name],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    log = (tmp_path / "tables.log").read_text(errors="replace")
+    errors = [line for line in log.splitlines() if line.startswith("!")]
+    assert done.returncode == 0 and not errors, "\n".join(errors) or done.stdout[-2000:]
+    assert (tmp_path / "tables.pdf").stat().st_size > 10_000
+    assert "Output written on tables.pdf" in log
