@@ -41,9 +41,9 @@ def test_every_part_is_written(sample_report):
 
 
 @pytest.mark.parametrize("name, size", [
-    ("heatmap-tempo_livox_months-paper", (1590, 780)),       # 5 x 5, the paper's row only
-    ("heatmap-tempo_livox_months-minkunext_vine-3", (1590, 1485)),  # ours above the paper's
-    ("heatmap-tempo_livox_packages-paper", (1218, 594)),
+    ("heatmap-tempo_livox_months-paper", (1680, 870)),       # 5 x 5, the paper's row only
+    ("heatmap-tempo_livox_months-minkunext_vine-3", (1680, 1620)),  # ours above the paper's
+    ("heatmap-tempo_livox_packages-paper", (1308, 684)),
     ("curves-tempo_livox_zones", (1125, 720)),
     ("latency", (1125, 720)),
 ])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -13,13 +14,16 @@ from vinebench.report import paper
 from vinebench.report.aggregate import estimate
 from vinebench.report.inputs import PAPER_RECIPE, Entry, LatencyRun
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure as MplFigure
+
 DPI = 150
 MAX_N = 25
 CMAP = "viridis"
 MISSING_COLOUR = "#d9d9d9"
 STYLE = {"font.size": 10, "axes.titlesize": 11, "axes.labelsize": 10, "legend.fontsize": 8.5,
          "figure.facecolor": "white", "axes.facecolor": "white", "savefig.facecolor": "white",
-         "axes.grid": False, "svg.hashsalt": "vinebench", "pdf.compression": 6}
+         "axes.grid": False, "pdf.compression": 6}
 # Metadata that would change from run to run (dates) or version to version (software) is left out.
 METADATA = {"png": {"Software": None}, "pdf": {"Creator": None, "Producer": None,
                                                "CreationDate": None, "ModDate": None}}
@@ -31,7 +35,7 @@ class Figure:
 
     name: str
     title: str  # what the report says above it
-    figure: object  # matplotlib.figure.Figure
+    figure: MplFigure
 
 
 def _figure(width: float, height: float):
@@ -100,8 +104,8 @@ def heatmap(title: str, rows: list[tuple[str, list[tuple[str, np.ndarray]]]],
 
     cmap = colormaps[CMAP].with_extremes(bad=MISSING_COLOUR)
     n = len(groups)
-    side = 0.62 * n + 1.6
-    fig = _figure(2 * side + 1.2, side * len(rows) + 0.5)
+    side = 0.62 * n + 1.9
+    fig = _figure(2 * side + 1.2, side * len(rows) + 0.8)
     axes = fig.subplots(len(rows), 2, squeeze=False)
     ticks = [group_name(label, members) for label, members in groups]
     image = None
@@ -110,7 +114,10 @@ def heatmap(title: str, rows: list[tuple[str, list[tuple[str, np.ndarray]]]],
             ax = axes[r][c]
             image = ax.imshow(np.ma.masked_invalid(matrix), cmap=cmap, vmin=0, vmax=100)
             ax.set_title(f"{metric}: {source}")
-            ax.set_xticks(range(n), ticks, rotation=30, ha="right", rotation_mode="anchor")
+            if any("\n" in t for t in ticks):  # packages: two short lines each
+                ax.set_xticks(range(n), ticks)
+            else:
+                ax.set_xticks(range(n), ticks, rotation=30, ha="right", rotation_mode="anchor")
             ax.set_yticks(range(n), ticks)
             ax.set_xlabel("tested on (queries)")
             if c == 0:
@@ -180,7 +187,10 @@ def latency(runs: Sequence[LatencyRun]):
     ax.set_xticks(ticks, [f"{t:,}" for t in ticks], rotation=30, ha="right", rotation_mode="anchor")
     ax.minorticks_off()
     if values and max(values) / max(min(values), 1e-9) > 20:
+        from matplotlib.ticker import FuncFormatter
+
         ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
     else:
         ax.set_ylim(bottom=0)
     ax.set_xlabel("points per cloud")

@@ -43,7 +43,7 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
     if ci:
         columns.append(Column("notes", "notes"))
     table = Table("leaderboard", "Leaderboard: every record, by protocol, best Recall@1 first",
-                  columns, notes=[standard_notes(ci)[1], *standard_notes(ci)[2:]])
+                  columns, notes=standard_notes(ci)[1:])
     rows = []
     for entry in inputs.entries:
         est = estimate(entry.record, ci=ci)

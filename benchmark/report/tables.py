@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from vinebench.errors import VinebenchError
 from vinebench.report import paper
-from vinebench.report.aggregate import Estimate, ci_unavailable, estimate
+from vinebench.report.aggregate import CI_RESAMPLES, Estimate, ci_unavailable, estimate
 from vinebench.report.inputs import Entry, Inputs
 from vinebench.report.paper import NOT_PUBLISHED, Published
 
@@ -88,8 +88,8 @@ def standard_notes(ci: bool) -> list[str]:
              "real data; 'recipe X': a learned method trained with recipe X, not the paper's; "
              "'recipe unknown': the record does not say."]
     if ci:
-        notes.append("95% CI: percentile bootstrap over queries, resampled within each pair "
-                     "(seeded, 2,000 resamples).")
+        notes.append(f"95% CI: percentile bootstrap over queries, resampled within each pair "
+                     f"(seeded, {CI_RESAMPLES:,} resamples).")
     return notes
 
 
