@@ -5,11 +5,12 @@ reader never sees half of one.
 
 Schema 2 keeps the per-pair and per-query detail in a compressed sidecar beside the JSON,
 `<method>.detail-<sha>.json.gz`: for every pair of every split its label, database size, skipped
-queries and the first-hit rank of each evaluated query (`first_hit`, and `prefix_first_hit` per
-Matryoshka size). The JSON names the sidecar and its SHA-256 under `detail`; the sidecar is written
-first under its content-named path, then the JSON, whose rename commits both. `load` reads both and
-returns the whole record, every pair's metrics derived from its ranks, exactly as the run made it.
-Schema 1 records (every pair's metrics inline, no ranks) are still read.
+queries and the first-hit rank of each evaluated query (`first_hit`, and `prefix_first_hit` for
+each Matryoshka size but the full one, whose ranks are `first_hit`). The JSON names the sidecar
+and its SHA-256 under `detail`; the sidecar is written first under its content-named path, then
+the JSON, whose rename commits both. `load` reads both and returns the whole record, every pair's
+metrics derived from its ranks, exactly as the run made it. Schema 1 records (every pair's
+metrics inline, no ranks) are still read.
 """
 
 from __future__ import annotations
@@ -215,13 +216,15 @@ def _detail_path(path: Path, detail: Any) -> Path:
 
 
 def _detail_bytes(record: dict) -> bytes:
+    full = str(record["method"]["dim"])  # the full size's ranks are first_hit: kept once
     splits = []
     for split in record["splits"]:
         pairs = []
         for pair in split["pairs"]:
             kept = {key: pair[key] for key in _DETAIL_KEYS}
             if "prefix_first_hit" in pair:
-                kept["prefix_first_hit"] = pair["prefix_first_hit"]
+                kept["prefix_first_hit"] = {d: r for d, r in pair["prefix_first_hit"].items()
+                                            if not (d == full and r == pair["first_hit"])}
             pairs.append(kept)
         splits.append({"label": split["label"], "pairs": pairs})
     text = json.dumps({"schema_version": SCHEMA_VERSION, "splits": splits}, separators=(",", ":"))
@@ -235,6 +238,7 @@ def _with_detail(record: dict, path: Path) -> dict:
 
     info = record.get("detail")
     sidecar = _detail_path(path, info)
+    full = str(record.get("method", {}).get("dim"))
     try:
         data = sidecar.read_bytes()
     except FileNotFoundError:
@@ -268,7 +272,10 @@ def _with_detail(record: dict, path: Path) -> dict:
                 pair = from_first_hit(p["label"], p["first_hit"], p["n_database"],
                                       p["queries_skipped"]).to_dict()
                 if "prefix_first_hit" in p:
-                    pair["prefix_first_hit"] = p["prefix_first_hit"]
+                    ranks = dict(p["prefix_first_hit"])
+                    if full in record.get("prefixes", {}) and full not in ranks:
+                        ranks[full] = pair["first_hit"]
+                    pair["prefix_first_hit"] = {d: ranks[d] for d in sorted(ranks, key=int)}
                 pairs.append(pair)
         except (KeyError, TypeError, ValueError) as exc:
             raise damaged(f"a pair of split {split.get('label')!r} is malformed: {exc}") from None

@@ -29,7 +29,12 @@ def test_a_record_and_its_sidecar_read_back_as_the_run_made_it(tmp_path):
 def test_prefix_ranks_are_kept_per_pair(tmp_path):
     rec = record("minkunext_vine", "tempo_livox_run2_months",
                  {"february": [("feb", [0, 1], 100, {64: [1, 1], 192: [0, 1]})]}, nested=(64, 192))
-    loaded = results.load(save(tmp_path, rec))
+    path = save(tmp_path, rec)
+    (sidecar,) = results.detail_files(path)
+    kept = json.loads(gzip.decompress(sidecar.read_bytes()))["splits"][0]["pairs"][0]
+    assert kept["prefix_first_hit"] == {"64": [1, 1]}  # the full size's ranks are first_hit
+    loaded = results.load(path)
+    assert loaded == rec
     assert loaded["splits"][0]["pairs"][0]["prefix_first_hit"] == {"64": [1, 1], "192": [0, 1]}
     assert loaded["prefixes"]["64"]["recall_at"][0] == 0.0 == rec["prefixes"]["64"]["recall_at"][0]
 
