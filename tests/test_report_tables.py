@@ -168,6 +168,10 @@ def test_intervals_are_seeded_reproducible_and_note_schema_1(tmp_path):
     assert rows["random"]["r1_ci"] is None and rows["random"]["r1"] == 75.0
     assert rows["random"]["notes"] == "no per-query ranks (schema 1)"
     assert "r1_ci_lo,r1_ci_hi" in csv_text(TABLES["backbones"](inputs, True))
+    board = leaderboard(inputs, True)
+    assert "notes" in [c.key for c in board.columns]
+    assert [r["notes"] for r in board.rows] == ["no per-query ranks (schema 1)", ""]
+    assert "notes" not in [c.key for c in leaderboard(collect([tmp_path / "results"]), True).columns]
 
 
 def test_interval_of_known_cases():

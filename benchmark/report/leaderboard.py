@@ -40,8 +40,6 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
     columns += [Column("r5", "R@5", "number"), Column("r25", "R@25", "number"),
                 Column("mrr", "MRR", "number"), Column("queries", "queries", "count"),
                 Column("data", "data"), Column("recipe", "recipe")]
-    if ci:
-        columns.append(Column("notes", "notes"))
     table = Table("leaderboard", "Leaderboard: every record, by protocol, best Recall@1 first",
                   columns, notes=standard_notes(ci)[1:])
     rows = []
@@ -62,6 +60,8 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
         rows.append(row)
     rows.sort(key=lambda r: (r["protocol"], r.get("r1") is None, -(r.get("r1") or 0.0),
                              r["method"], r["_entry"].key))
+    if any(r["notes"] for r in rows):
+        table.columns.append(Column("notes", "notes"))
     table.rows = rows
     return table
 
