@@ -8,4 +8,5 @@ MODULES = (
     "vinebench.commands.bench",
     "vinebench.commands.data",
     "vinebench.commands.export",
+    "vinebench.commands.report",
 )
