@@ -8,4 +8,6 @@ MODULES = (
     "vinebench.commands.bench",
     "vinebench.commands.data",
     "vinebench.commands.train",
+    "vinebench.commands.export",
+    "vinebench.commands.report",
 )
