@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from vinebench.eval.evaluate import Descriptors, Evaluation, Ranker, evaluate, n
 from vinebench.eval.ranking import rank
 from vinebench.hashing import code_hash, config_hash
 from vinebench.methods.base import (SIMILARITIES, DescriptorsByScan, Learned, Method, MethodEntry,
-                                    Reranking, device_of)
+                                    Reranking, Trainable, device_of)
 from vinebench.paths import writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.protocols.base import Protocol
@@ -30,8 +31,16 @@ from vinebench.registry import method_entry, parse_method_spec, protocol as get_
 from vinebench.results import OVERWRITE_MODES
 from vinebench.synth.presets import PRESETS, Preset
 
+if TYPE_CHECKING:
+    from vinebench.train.cells import SplitModel
+    from vinebench.train.recipes import TrainingPlan
+
 Overwrite = Literal["never", "always", "missing"]
 EMBED_BATCH = 32
+
+
+class UntrainableError(VinebenchError):
+    """A learned method run without --weights that vinebench cannot train."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +59,13 @@ class RunOptions:
     verify: bool = True  # check every scan read against its checksum (off only to time the check)
     descriptors: Path | None = None  # `precomputed`: the file holding one descriptor per scan
     similarity: str | None = None    # `precomputed`: how those descriptors are compared
+    # Training, for a learned method run without --weights (see vinebench.train):
+    recipe: str = "auto"
+    epochs: int | None = None
+    batch_size: int | None = None
+    train_seed: int | None = None    # None: the recipe's seed
+    models: Path | None = None       # the model store (default: <cache folder>/models)
+    say: Callable[[str], None] = print  # where the run says that it trains, and which model it uses
 
 
 @dataclass(frozen=True)
@@ -80,24 +96,30 @@ def run(opts: RunOptions) -> RunOutcome:
     if existing is not None and opts.overwrite == "never":
         return RunOutcome(path, existing, reused=True)
     method = build(cell, opts)
+    plan = training_plan(cell, method, opts)
     store = open_data(opts.data, cell.protocol.dataset, opts.preset, opts.verify)
     _check_dataset(cell.protocol, store)
-    inputs = record_inputs(cell, method, store)
-    if existing is not None:
-        _check_reusable(path, existing, inputs)
-        return RunOutcome(path, existing, reused=True)
     table = cell.protocol.select(store.table)
     splits = cell.protocol.splits(table)
     t0 = time.perf_counter()
-    embedded = embed_needed(method, store, table, needed_rows(splits), inputs, opts)
+    trained = train_needed(method, plan, store, table, splits, opts)
+    train_s = time.perf_counter() - t0
+    inputs = record_inputs(cell, method, store, trained)
+    if existing is not None:
+        _check_reusable(path, existing, inputs)
+        return RunOutcome(path, existing, reused=True)
+    t0 = time.perf_counter()
+    embedded = embed_splits(method, store, table, splits, trained, inputs, opts)
     embed_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    evaluation = evaluate(table, splits, embedded.descriptors, ranker(method), method.meta.dim,
+    evaluation = evaluate(table, splits, embedded.per_split, ranker(method), method.meta.dim,
                           method.meta.nested_dims, opts.quiet)
     timings = {"embed_s": embed_s, "eval_s": time.perf_counter() - t0,
                "total_s": time.perf_counter() - started, **embedded.counts()}
+    if trained is not None:
+        timings["train_s"] = train_s
     record = make_record(inputs, evaluation, embedded.dropped, timings,
-                         provenance(device_of(method), opts.seed))
+                         provenance(device_of(method), opts.seed), training_doc(trained, splits))
     results.save(path, record)
     return RunOutcome(path, record, reused=False)
 
@@ -124,25 +146,37 @@ class Inputs:
 
     code_hash: str  # of the code that computes the descriptors (keys the cache, not the record)
 
+    def cache_key(self, weights_hash: str | None = None) -> tuple[str, str, str, str]:
+        """The descriptor cache's key, for the given weights (default: the record's)."""
+        return (self.method["name"], self.method["config_hash"],
+                weights_hash or self.method["weights_hash"], self.code_hash)
+
+
+@dataclass(frozen=True)
+class Trained:
+    """The models a run without --weights uses: one per distinct training set of its splits."""
+
+    plan: TrainingPlan
+    models: list[SplitModel]
+
     @property
-    def cache_key(self) -> tuple[str, str, str, str]:
-        return (self.method["name"], self.method["config_hash"], self.method["weights_hash"],
-                self.code_hash)
+    def weights_hash(self) -> str:
+        hashes = [m.model.sha256[:32] for m in self.models]
+        return hashes[0] if len(hashes) == 1 else config_hash(hashes, 32)
 
 
 @dataclass(frozen=True)
 class Embedded:
-    descriptors: Descriptors
+    per_split: list[Descriptors]  # the descriptors each split is evaluated with
+    embedded: int
     dropped: int
     from_cache: int
-    from_file: bool = False  # looked up by scan id (DescriptorsByScan), none embedded
+    from_file: int = 0  # looked up by scan id (DescriptorsByScan), none embedded
 
     def counts(self) -> dict:
         if self.from_file:
-            return {"scans_embedded": 0, "scans_from_cache": 0,
-                    "scans_from_file": int(len(self.descriptors.rows))}
-        return {"scans_embedded": int(len(self.descriptors.rows) - self.from_cache),
-                "scans_from_cache": int(self.from_cache)}
+            return {"scans_embedded": 0, "scans_from_cache": 0, "scans_from_file": self.from_file}
+        return {"scans_embedded": self.embedded, "scans_from_cache": self.from_cache}
 
 
 def resolve(opts: RunOptions) -> Cell:
@@ -158,6 +192,7 @@ def resolve(opts: RunOptions) -> Cell:
         if not entry.meta.learned:
             raise VinebenchError(f"method {name!r} is {entry.meta.kind} and takes no --weights")
         check_checkpoint_file(opts.weights)
+    _check_training_options(entry, opts)
     check_writable(opts.out, "--out")
     if opts.cache:
         writable_cache_dir()
@@ -170,6 +205,21 @@ def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
                              f"{store.root} holds {store.dataset!r}: pick a {store.dataset} protocol")
 
 
+def _check_training_options(entry: MethodEntry, opts: RunOptions) -> None:
+    given = [flag for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
+                                      ("--epochs", opts.epochs), ("--batch-size", opts.batch_size))
+             if value is not None]
+    if given and not entry.meta.learned:
+        raise VinebenchError(f"{given[0]} is for learned methods; method {entry.meta.name!r} is "
+                             f"{entry.meta.kind} and trains nothing: leave {given[0]} out")
+    if given and opts.weights is not None:
+        raise VinebenchError(f"{given[0]} trains a model, but --weights gives one: leave out "
+                             f"{given[0]} or --weights")
+    for flag, value in (("--epochs", opts.epochs), ("--batch-size", opts.batch_size)):
+        if value is not None and value < 1:
+            raise VinebenchError(f"{flag} {value}: give a positive number")
+
+
 def build(cell: Cell, opts: RunOptions) -> Method:
     """The seeded method, with its weights loaded when the run gives them."""
     _seed_everything(opts.seed)
@@ -177,14 +227,52 @@ def build(cell: Cell, opts: RunOptions) -> Method:
     if isinstance(method, Learned):
         if opts.weights is not None:
             method.load_weights(Path(opts.weights))
-        if method.weights_hash is None:
-            raise VinebenchError(f"method {cell.name!r} has no trained weights: pass --weights "
-                                 "PATH with a checkpoint of the trained network")
+        elif not isinstance(method, Trainable) and method.weights_hash is None:
+            raise UntrainableError(f"method {cell.name!r} has no trained weights and vinebench cannot "
+                                 "train it: pass --weights PATH with a checkpoint of the network")
     return method
 
 
-def record_inputs(cell: Cell, method: Method, store: DatasetStore) -> Inputs:
-    weights_hash = (method.weights_hash if isinstance(method, Learned) else None) or "none"
+def training_plan(cell: Cell, method: Method, opts: RunOptions) -> TrainingPlan | None:
+    """The training a learned method without --weights needs (None when it needs none)."""
+    if not isinstance(method, Trainable) or opts.weights is not None or method.weights_hash:
+        return None
+    from vinebench.train.cells import plan_for
+
+    return plan_for(cell.spec, opts.recipe, method.device.type, opts.epochs, opts.batch_size,
+                    opts.train_seed)
+
+
+def train_needed(method: Method, plan: TrainingPlan | None, store: DatasetStore, table, splits,
+                 opts: RunOptions) -> Trained | None:
+    """The model of each of the splits' training sets, found in the model store or trained."""
+    if plan is None:
+        return None
+    from vinebench.train.cells import models_for_splits
+    from vinebench.train.modelstore import ModelStore
+
+    return Trained(plan, models_for_splits(method, store, table, splits, plan,
+                                           models=ModelStore(opts.models), quiet=opts.quiet,
+                                           say=opts.say))
+
+
+def training_doc(trained: Trained | None, splits) -> dict | None:
+    """A record's `training`: the recipe and plan, and every model with its cells and sha256."""
+    if trained is None:
+        return None
+    return {"recipe": trained.plan.recipe, "seed": trained.plan.seed,
+            "plan": trained.plan.to_json(), "plan_hash": trained.plan.hash(),
+            "models": [{"cells": [splits[i].label for i in m.splits],
+                        "sha256": m.model.sha256, "key": m.model.key.digest,
+                        "split_hash": m.model.key.split_hash, "folder": str(m.model.folder),
+                        "train_seconds": m.model.record.get("train_seconds")}
+                       for m in trained.models]}
+
+
+def record_inputs(cell: Cell, method: Method, store: DatasetStore,
+                  trained: Trained | None = None) -> Inputs:
+    weights_hash = (trained.weights_hash if trained is not None else
+                    (method.weights_hash if isinstance(method, Learned) else None) or "none")
     meta = cell.entry.meta
     return Inputs(
         method={"name": cell.name, "variant": cell.variant, "spec": cell.spec, "family": meta.family,
@@ -207,21 +295,34 @@ def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
                           "rerun with --overwrite always to replace it, or pick another --out")
 
 
-def embed_needed(method: Method, store: DatasetStore, table, rows: np.ndarray, inputs: Inputs,
-                 opts: RunOptions) -> Embedded:
-    """Descriptors of the table rows some pair uses, through the descriptor cache unless the run
-    turns it off; a method holding its descriptors by scan id gives them itself."""
+def embed_splits(method: Method, store: DatasetStore, table, splits, trained: Trained | None,
+                 inputs: Inputs, opts: RunOptions) -> Embedded:
+    """Descriptors of the table rows each split's pairs use, through the descriptor cache unless
+    the run turns it off: with the method as it is, or with each split's trained model loaded in
+    turn; a method holding its descriptors by scan id gives them itself."""
     if isinstance(method, DescriptorsByScan):
+        rows = needed_rows(splits)
         vectors = method.descriptors_of(table["scan_id"].to_numpy()[rows].tolist())
-        return Embedded(Descriptors(rows, vectors), dropped=0, from_cache=0, from_file=True)
+        return Embedded([Descriptors(rows, vectors)] * len(splits), 0, 0, 0, from_file=len(rows))
+    groups = ([(tuple(range(len(splits))), None)] if trained is None else
+              [(m.splits, m.model.weights) for m in trained.models])
+    per_split: list[Descriptors | None] = [None] * len(splits)
+    embedded = dropped = from_cache = 0
     cache = DescriptorCache() if opts.cache else None
     try:
-        vectors, dropped, from_cache = embed_rows(method, store, table, rows, cache, opts.quiet,
-                                                  inputs.cache_key)
+        for members, weights in groups:
+            if weights is not None:
+                method.load_weights(weights)
+            rows = needed_rows([splits[i] for i in members])
+            vectors, d, c = embed_rows(method, store, table, rows, cache, opts.quiet,
+                                       inputs.cache_key(getattr(method, "weights_hash", None)))
+            for i in members:
+                per_split[i] = Descriptors(rows, vectors)
+            embedded, dropped, from_cache = embedded + len(rows) - c, dropped + d, from_cache + c
     finally:
         if cache is not None:
             cache.close()
-    return Embedded(Descriptors(rows, vectors), dropped, from_cache)
+    return Embedded(per_split, embedded, dropped, from_cache)
 
 
 def ranker(method: Method) -> Ranker:
@@ -231,9 +332,9 @@ def ranker(method: Method) -> Ranker:
 
 
 def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: dict,
-                prov: dict) -> dict:
+                prov: dict, training: dict | None = None) -> dict:
     full = evaluation.summary
-    return {
+    return {**({"training": training} if training is not None else {}),
         "schema_version": results.SCHEMA_VERSION,
         "method": inputs.method,
         "protocol": inputs.protocol,

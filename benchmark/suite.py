@@ -39,8 +39,6 @@ def why_missing(spec: str) -> str | None:
         entry.config_for(variant)
     except UnknownNameError as exc:
         return str(exc).split(" (")[0]
-    if entry.meta.learned:
-        return f"{name} has no trained weights yet"
     return None
 
 
@@ -59,10 +57,12 @@ def stores_by_dataset(data: list[Path]) -> dict[str, Path]:
 
 
 def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing",
-              quiet: bool = False, seed: int = 0, preset: Preset = PRESETS["default"]
-              ) -> list[CellOutcome]:
-    """Every cell of suite `name`; `data` holds at most one store per dataset (others: default)."""
-    from vinebench.runner import RunOptions, run
+              quiet: bool = False, seed: int = 0, preset: Preset = PRESETS["default"],
+              training: dict | None = None) -> list[CellOutcome]:
+    """Every cell of suite `name`; `data` holds at most one store per dataset (others: default).
+    `training` holds the RunOptions training fields for the learned methods' cells, which train
+    their models first when the model store has none (each distinct model once)."""
+    from vinebench.runner import RunOptions, UntrainableError, run
 
     suite = get_suite(name)
     check_writable(out, "--out")
@@ -76,11 +76,14 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
                 if reason is not None:
                     outcomes.append(CellOutcome(spec, proto, "missing", reason))
                 else:
+                    learned = method_entry(parse_method_spec(spec)[0]).meta.learned
                     res = run(RunOptions(method=spec, protocol=proto, data=stores.get(datasets[proto]),
-                                         out=out, seed=seed, preset=preset,
-                                         overwrite=overwrite, quiet=True))
+                                         out=out, seed=seed, preset=preset, overwrite=overwrite,
+                                         quiet=True, **((training or {}) if learned else {})))
                     outcomes.append(CellOutcome(spec, proto, "reused" if res.reused else "done",
                                                 record=res.record, path=res.path))
+            except UntrainableError as exc:
+                outcomes.append(CellOutcome(spec, proto, "missing", str(exc).split(":")[0]))
             except VinebenchError as exc:
                 outcomes.append(CellOutcome(spec, proto, "failed", str(exc)))
             advance(1)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -107,6 +107,47 @@ class Learned(Protocol):
     def state_dict(self) -> dict[str, Any]: ...
 
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@runtime_checkable
+class Trainable(Protocol):
+    """A learned method that vinebench.train can train (for a point-based or a sparse-voxel
+    network alike: the trainer knows nothing of networks or inputs).
+
+    - `network`: the module whose `state_dict()` is the trained checkpoint (what `load_weights`
+      and `load_state_dict` read back);
+    - `initialise(seed)`: fresh initial weights of `network` drawn from `seed`;
+    - `model_config()`: the JSON-able settings that decide the trained model (not the device or
+      the embedding batch size); it keys the trained-model store;
+    - `training_module()`: a module sharing `network`'s parameters whose forward(batch) returns
+      {name: (batch size, d) tensor}, the descriptors the loss needs; it must give the same
+      outputs for the same batch twice in training mode (no dropout), as multistage backprop
+      embeds every chunk twice;
+    - `training_batch(clouds, augment)`: the module's input for (N, 3+) float32 clouds in the
+      sensor frame, on the method's device; `augment` is None (no augmentation) or one callable
+      per cloud, applied to the cloud's points in the method's normalised units;
+    - `training_loss(options)`: its loss, (outputs, positives, negatives) -> scalar, with the
+      recipe's loss options (a vinebench.train.losses.LossOptions).
+    """
+
+    meta: MethodMeta
+    config: dict[str, Any]
+
+    @property
+    def network(self) -> Any: ...
+
+    def initialise(self, seed: int) -> None: ...
+
+    def model_config(self) -> dict[str, Any]: ...
+
+    def training_module(self) -> Any: ...
+
+    def training_batch(self, clouds: Sequence[np.ndarray],
+                       augment: Sequence[Callable[[np.ndarray], np.ndarray]] | None = None) -> Any: ...
+
+    def training_loss(self, options: Any) -> Callable[..., Any]: ...
+
+    def load_state_dict(self, state: Mapping[str, Any], source: str = ...) -> None: ...
 
 
 @runtime_checkable

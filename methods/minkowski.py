@@ -12,7 +12,7 @@ feature 1, embedded in batches under torch.inference_mode, in eval mode.
 The network and its training loss follow the config (see `NETWORK_KEYS`), so the paper's ablations
 are variants: `minkunext+design1..4` and `minkunext_vine+design5..9` (table_design_choices.csv) and
 `minkunext+dim256..16` (table_dimensionality.csv). The methods implement the trainer's interface
-(vinebench.train.interface.Trainable); until weights are loaded or trained they refuse to embed.
+(vinebench.methods.base.Trainable); until weights are loaded or trained they refuse to embed.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ class SparseNetMethod(LearnedMethod):
                     progress(len(chunk))
         return out
 
-    # ---- training (vinebench.train.interface.Trainable) ---------------------------------------
+    # ---- training (vinebench.methods.base.Trainable) ---------------------------------------
     @property
     def network(self):
         return self.net

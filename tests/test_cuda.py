@@ -123,3 +123,46 @@ def test_the_latency_benchmark_names_the_device():
     else:
         assert label.startswith("cpu (")
     assert rows[0]["median_ms"] > 0
+
+
+@pytest.mark.parametrize("name", ["minkunext_vine", "minkloc3dv2"])
+def test_a_training_step_on_the_device_gives_the_cpu_loss_and_gradients(name):
+    """One multistage step of the trainer (augmented batch, chunks, the method's loss) on the
+    device and on the CPU from the same weights."""
+    from vinebench.bench.embed import random_scans
+    from vinebench.train.augment import batch_augmentations
+    from vinebench.train.cells import trainable_method
+    from vinebench.train.losses import LossOptions
+    from vinebench.train.multistage import multistage_step
+    from vinebench.train.sampler import chunk_slices
+
+    clouds = random_scans(8, 4000, seed=2)
+    slices = chunk_slices(len(clouds), 4)
+    pos = torch.zeros(8, 8, dtype=torch.bool)
+    for a in range(0, 8, 2):
+        pos[a, a + 1] = pos[a + 1, a] = True
+    neg = ~pos & ~torch.eye(8, dtype=torch.bool)
+    results = []
+    for device in ("cpu", DEVICE):
+        method = trainable_method(name, device)
+        method.initialise(3)
+        module = method.training_module().train()
+        loss_fn = method.training_loss(LossOptions())
+
+        def make_input(j, method=method):
+            part = slices[j]
+            return method.training_batch(clouds[part], batch_augmentations(
+                7, 0, 0, range(part.start, part.stop)))
+
+        where = next(module.parameters()).device
+        assert where.type == torch.device(device).type
+        loss = multistage_step(module, module, make_input, slices, loss_fn, pos.to(where),
+                               neg.to(where))
+        grads = {n: p.grad.detach().cpu() for n, p in module.named_parameters()
+                 if p.grad is not None}
+        results.append((loss, grads))
+    (cpu_loss, cpu_grads), (dev_loss, dev_grads) = results
+    assert dev_loss == pytest.approx(cpu_loss, rel=1e-3, abs=1e-4)
+    assert cpu_grads.keys() == dev_grads.keys() and len(cpu_grads) > 10
+    for n, g in cpu_grads.items():
+        torch.testing.assert_close(dev_grads[n], g, rtol=1e-2, atol=1e-4, msg=n)

@@ -319,8 +319,10 @@ def test_bad_weights_and_devices_are_refused_before_the_twin_is_built(capsys, tm
         code, _, err = cli(capsys, *base, "--weights", path)
         line = one_line_error(code, err, str(path), needle)
         assert "weights_only=False" not in line
-    code, _, err = cli(capsys, *base)
-    one_line_error(code, err, "has no trained weights")
+    code, _, err = cli(capsys, *base, "--recipe", "fast")
+    one_line_error(code, err, "unknown recipe 'fast'")
+    code, _, err = cli(capsys, *base, "--weights", tmp_path / "pickled.pth", "--epochs", "2")
+    one_line_error(code, err, "--epochs trains a model, but --weights gives one")
     if not torch.cuda.is_available():
         code, _, err = cli(capsys, *base, "--device", "cuda")
         one_line_error(code, err, "sees no CUDA GPU", "--device cpu")

@@ -20,6 +20,22 @@ def add_data_options(p, many: bool = False) -> None:
                    help="the twin used when --data is absent (default: %(default)s)")
 
 
+def add_training_options(p) -> None:
+    """--recipe, --epochs and --batch-size: how a learned method run without --weights is trained
+    (the seed is the command's --seed, when given)."""
+    p.add_argument("--recipe", default="auto",
+                   help="training recipe of a learned method without --weights: auto (paper on "
+                        "CUDA, cpu otherwise), paper, cpu or smoke (default: %(default)s)")
+    p.add_argument("--epochs", type=int, help="training epochs (the recipe's milestones follow)")
+    p.add_argument("--batch-size", type=int, help="training batch size (an even number >= 4)")
+
+
+def training_options(args) -> dict:
+    """The RunOptions fields of the training options (--seed seeds the training when given)."""
+    return {"recipe": args.recipe, "epochs": args.epochs, "batch_size": args.batch_size,
+            "train_seed": args.seed}
+
+
 def register(sub) -> None:
     from vinebench.results import OVERWRITE_MODES
 
@@ -28,11 +44,14 @@ def register(sub) -> None:
     p.add_argument("--protocol", required=True, help="protocol name (see `vinebench list protocols`)")
     add_data_options(p)
     p.add_argument("--out", type=Path, default=Path("runs"), help="results folder (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run (default: %(default)s)")
+    p.add_argument("--seed", type=int, help="seed of the run, and of the training of a learned "
+                                            "method (default: 0, and the recipe's for training)")
     p.add_argument("--overwrite", choices=OVERWRITE_MODES, default="missing",
                    help="missing: reuse a complete record made from the same inputs (default); "
                         "always: recompute; never: keep any existing record")
-    p.add_argument("--weights", type=Path, help="checkpoint of a learned method")
+    p.add_argument("--weights", type=Path, help="checkpoint of a learned method (without it, the "
+                                                "model trained for the cell, trained first if none)")
+    add_training_options(p)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), help="where a learned method runs")
     p.add_argument("--descriptors", type=Path, help="with --method precomputed: one descriptor per "
                                                     "scan, computed elsewhere (.npy, .npz, .h5)")
@@ -58,13 +77,16 @@ def headline_rows(record: dict) -> list[dict]:
 
 
 def main(args) -> int:
+    import os
+
     from tabulate import tabulate
 
     from vinebench.runner import RunOptions, run
     from vinebench.synth.presets import preset
 
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see vinebench.commands.train
     outcome = run(RunOptions(method=args.method, protocol=args.protocol, data=args.data,
-                             out=args.out, seed=args.seed, overwrite=args.overwrite,
+                             out=args.out, seed=args.seed or 0, **training_options(args), overwrite=args.overwrite,
                              quiet=args.quiet, cache=not args.no_cache, weights=args.weights,
                              device=args.device, preset=preset(args.preset),
                              descriptors=args.descriptors, similarity=args.similarity))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    from vinebench.commands.run import add_data_options
+    from vinebench.commands.run import add_data_options, add_training_options
     from vinebench.results import OVERWRITE_MODES
 
     parser = sub.add_parser("suite", help="run the grids that regenerate the paper's tables")
@@ -17,8 +17,10 @@ def register(sub) -> None:
     p.add_argument("name")
     add_data_options(p, many=True)
     p.add_argument("--out", type=Path, default=Path("runs"), help="results folder (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, help="seed of the runs, and of the trainings (default: 0, "
+                                            "and the recipe's for training)")
     p.add_argument("--overwrite", choices=OVERWRITE_MODES, default="missing")
+    add_training_options(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run_main)
 
@@ -34,13 +36,19 @@ def list_main(args) -> int:
 
 
 def run_main(args) -> int:
+    import os
+
     from tabulate import tabulate
+
+    from vinebench.commands.run import training_options
 
     from vinebench.suite import run_suite
     from vinebench.synth.presets import preset
 
-    outcomes = run_suite(args.name, args.data, args.out, args.overwrite, args.quiet, args.seed,
-                         preset=preset(args.preset))
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see vinebench.commands.train
+    outcomes = run_suite(args.name, args.data, args.out, args.overwrite, args.quiet,
+                         args.seed or 0, preset=preset(args.preset),
+                         training=training_options(args))
     rows = []
     for o in outcomes:
         rec = o.record or {}

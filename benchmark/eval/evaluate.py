@@ -47,10 +47,11 @@ def needed_rows(splits: Sequence[Split]) -> np.ndarray:
     return np.unique(np.concatenate([np.r_[p.database, p.queries] for s in splits for p in s.pairs]))
 
 
-def evaluate(table: pd.DataFrame, splits: Sequence[Split], descriptors: Descriptors,
-             ranker: Ranker, dim: int, nested_dims: Sequence[int] = (),
-             quiet: bool = False) -> Evaluation:
-    """Rank and score every pair with the full descriptor, and with the first d dimensions for
+def evaluate(table: pd.DataFrame, splits: Sequence[Split],
+             descriptors: Descriptors | Sequence[Descriptors], ranker: Ranker, dim: int,
+             nested_dims: Sequence[int] = (), quiet: bool = False) -> Evaluation:
+    """Rank and score every pair, with `descriptors` or, given one per split, with the split's
+    own (a learned method trained for each cell); with the full descriptor, and with the first d dimensions for
     each Matryoshka size d in `nested_dims` (whose last is the full size). Each pair keeps the
     first-hit rank of every evaluated query (`first_hit`), and of every prefix
     (`prefix_first_hit`, by size) when the method has them."""
@@ -59,12 +60,17 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split], descriptors: Descript
     full = dims[-1]
     per_dim: dict[int, list[PairMetrics]] = {d: [] for d in dims}
     split_docs = []
+    per_split = ([descriptors] * len(splits) if isinstance(descriptors, Descriptors)
+                 else list(descriptors))
+    if len(per_split) != len(splits):
+        raise ValueError(f"{len(per_split)} descriptor sets for {len(splits)} splits")
     with progress_bar(sum(len(s.pairs) for s in splits), "evaluating", quiet, unit="pair") as advance:
-        for split in splits:
+        for split, descriptors_of_split in zip(splits, per_split):
             for pair in split.pairs:
                 matches = true_matches(xy[pair.database], xy[pair.queries], split.positive_radius)
                 k = needed_k(len(pair.database))
-                db, q = descriptors.of(pair.database), descriptors.of(pair.queries)
+                db = descriptors_of_split.of(pair.database)
+                q = descriptors_of_split.of(pair.queries)
                 for d in dims:
                     ranked = ranker(db[:, :d], q[:, :d], k)
                     per_dim[d].append(pair_metrics(pair.label, ranked, matches, len(pair.database)))

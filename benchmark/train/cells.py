@@ -2,26 +2,26 @@
 
 A protocol's cells often share their training scans (a zone protocol has one cell; a 5 x 5 months
 matrix trains on 5 sets): `distinct_training_sets` groups the cells by the hash of their training
-set, and `train_protocol` trains (or finds) one model per group. `trained_method` is what a run of
-one cell needs: the method with the weights of the cell's model loaded, training it first when the
-model store has none.
+set, and `train_protocol` trains (or finds) one model per group. `models_for_splits` is what a run
+without --weights needs: the model of each group of its splits, trained first when the model store
+has none.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import pandas as pd
 
 from vinebench.data.store import DatasetStore
 from vinebench.errors import VinebenchError
+from vinebench.protocols.base import Split
 from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
 from vinebench.train.distributed import Group
 from vinebench.train.modelstore import ModelStore, TrainedModel
 from vinebench.train.recipes import TrainingPlan, recipe as get_recipe
-from vinebench.train.trainer import settings_summary, train
+from vinebench.train.trainer import model_key, settings_summary, train
 from vinebench.train.tuples import TrainingSet, training_set
 
 
@@ -46,7 +46,7 @@ class TrainingOutcome:
 def trainable_method(spec: str, device: str | None = None):
     """The method named by spec, built for training on `device`; a method that is not learned is
     a NotLearnedError."""
-    from vinebench.train.interface import Trainable
+    from vinebench.methods.base import Trainable
 
     name, variant = parse_method_spec(spec)
     entry = method_entry(name)
@@ -57,20 +57,28 @@ def trainable_method(spec: str, device: str | None = None):
     method = entry.factory(entry.config_for(variant, **overrides))
     if not isinstance(method, Trainable):
         raise NotLearnedError(f"method {name!r} is learned but cannot be trained by vinebench "
-                              "(it does not implement vinebench.train.interface.Trainable); load "
+                              "(it does not implement vinebench.methods.base.Trainable); load "
                               "its weights with --weights")
     return method
+
+
+def group_splits(store: DatasetStore, table: pd.DataFrame, splits: Sequence[Split],
+                 where: str = "") -> list[tuple[list[int], TrainingSet]]:
+    """The splits grouped by their training set: (indices into `splits`, the set), in split order."""
+    groups: dict[str, tuple[list[int], TrainingSet]] = {}
+    for i, split in enumerate(splits):
+        data = training_set(store, table, split, where=where)
+        members, _ = groups.setdefault(data.hash(), ([], data))
+        members.append(i)
+    return list(groups.values())
 
 
 def distinct_training_sets(protocol, store: DatasetStore) -> list[TrainingCells]:
     """One entry per distinct training set of the protocol's cells, in cell order."""
     table = protocol.select(store.table)
-    groups: dict[str, tuple[list[str], TrainingSet]] = {}
-    for split in protocol.splits(table):
-        data = training_set(store, table, split, where=f" of protocol {protocol.name}")
-        cells, _ = groups.setdefault(data.hash(), ([], data))
-        cells.append(split.label)
-    return [TrainingCells(tuple(cells), data) for cells, data in groups.values()]
+    splits = protocol.splits(table)
+    return [TrainingCells(tuple(splits[i].label for i in members), data)
+            for members, data in group_splits(store, table, splits, f" of protocol {protocol.name}")]
 
 
 def plan_for(spec: str, recipe: str, device_type: str, epochs: int | None = None,
@@ -104,14 +112,31 @@ def train_protocol(spec: str, protocol_name: str, store: DatasetStore, *, recipe
     return outcomes
 
 
-def trained_method(spec: str, store: DatasetStore, table: pd.DataFrame, split, plan: TrainingPlan,
-                   *, device: str | None = None, models: ModelStore | None = None,
-                   quiet: bool = False, say: Callable[[str], None] = print):
-    """(method with the cell's trained weights loaded, the model): the model kept for the split's
-    training set under `plan`, trained first (resuming an interrupted training) when missing."""
-    method = trainable_method(spec, device)
-    data = training_set(store, table, split)
+@dataclass(frozen=True)
+class SplitModel:
+    """The model that the splits at `splits` (indices into a protocol's splits) are run with."""
+
+    splits: tuple[int, ...]
+    model: TrainedModel
+
+
+def models_for_splits(method, store: DatasetStore, table: pd.DataFrame, splits: Sequence[Split],
+                      plan: TrainingPlan, *, models: ModelStore | None = None, quiet: bool = False,
+                      say: Callable[[str], None] = print) -> list[SplitModel]:
+    """What a run of a protocol without --weights uses: for each distinct training set of its
+    splits, the model kept for it under `plan`, trained first (resuming an interrupted training)
+    when the model store has none. `method` is left with the last model's weights."""
     models = models or ModelStore()
-    model = train(method, store, data, plan, models=models, resume=True, quiet=quiet, say=say)
-    method.load_weights(Path(model.weights))
-    return method, model
+    out = []
+    for members, data in group_splits(store, table, splits):
+        key = model_key(method, data, plan)
+        cells = ", ".join(splits[i].label for i in members)
+        if models.lookup(key) is None:
+            d = data.describe()
+            say(f"no trained {plan.method} for {cells} yet: training it ({d['scans']} training "
+                f"scans; {settings_summary(plan)})")
+        model = train(method, store, data, plan, models=models, resume=True, quiet=quiet, say=say)
+        say(f"{plan.method} for {cells}: {'the kept' if model.reused else 'the new'} model "
+            f"{model.weights} (sha256 {model.sha256[:16]})")
+        out.append(SplitModel(tuple(members), model))
+    return out

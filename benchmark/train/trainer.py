@@ -21,7 +21,7 @@ from vinebench.provenance import provenance
 from vinebench.train import checkpoint as ckpt
 from vinebench.train.augment import batch_augmentations
 from vinebench.train.distributed import Group
-from vinebench.train.interface import Trainable
+from vinebench.methods.base import Trainable
 from vinebench.train.modelstore import ModelKey, ModelStore, TrainedModel
 from vinebench.train.multistage import multistage_step
 from vinebench.train.recipes import TrainingPlan
