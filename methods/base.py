@@ -126,8 +126,10 @@ class Trainable(Protocol):
     - `training_batch(clouds, augment)`: the module's input for (N, 3+) float32 clouds in the
       sensor frame, on the method's device; `augment` is None (no augmentation) or one callable
       per cloud, applied to the cloud's points in the method's normalised units;
-    - `training_loss(options)`: its loss, (outputs, positives, negatives) -> scalar, with the
-      recipe's loss options (a vinebench.train.losses.LossOptions).
+    - `training_loss(options, quadruplets)`: its loss, (outputs, positives, negatives) -> scalar,
+      with the recipe's loss options (a vinebench.train.losses.LossOptions) and, for a method
+      trained on quadruplet tuples, the recipe's QuadrupletSettings (None for pair batches); a
+      method refuses the kind of batch it does not train on.
     """
 
     meta: MethodMeta
@@ -145,7 +147,7 @@ class Trainable(Protocol):
     def training_batch(self, clouds: Sequence[np.ndarray],
                        augment: Sequence[Callable[[np.ndarray], np.ndarray]] | None = None) -> Any: ...
 
-    def training_loss(self, options: Any) -> Callable[..., Any]: ...
+    def training_loss(self, options: Any, quadruplets: Any = None) -> Callable[..., Any]: ...
 
     def load_state_dict(self, state: Mapping[str, Any], source: str = ...) -> None: ...
 

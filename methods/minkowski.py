@@ -145,10 +145,14 @@ class SparseNetMethod(LearnedMethod):
             voxels.append(pre.quantise(xyz))
         return SparseTensor.from_voxels(voxels, device=self.device)
 
-    def training_loss(self, options: LossOptions):
+    def training_loss(self, options: LossOptions, quadruplets=None):
         """The loss of this config, {layer: (n, d) descriptors} -> scalar, with the recipe's loss
         options (vinebench.train.losses.descriptor_loss)."""
         from vinebench.train.losses import descriptor_loss
+
+        if quadruplets is not None:
+            raise VinebenchError(f"{self._name} trains on the pair sampler's batches, not on "
+                                 "quadruplet tuples: use a recipe without quadruplets")
 
         return descriptor_loss(self.config["loss"], self.config["descriptor"],
                                self.config["second_descriptor"], self.config["nested_dims"], options)

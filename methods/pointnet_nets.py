@@ -257,3 +257,14 @@ NETWORKS = {"pointnetvlad": PointNetFeatures, "lpdnet": LPDFeatures}
 def build_network(name: str) -> VladNetwork:
     """PointNetVLAD on (B, N, 3) points in [-1, 1], or LPD-Net on (B, N, 13) points and features."""
     return VladNetwork(NETWORKS[name]())
+
+
+class GlobalDescriptor(nn.Module):
+    """The trainer's view of a network: forward(batch) -> {"global": its (B, 256) descriptors}."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {"global": self.net(x)}

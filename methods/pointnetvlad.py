@@ -7,11 +7,11 @@ grid toward 4,096 points, a seeded pick or pad, centred and scaled); the network
 L2-normalised and ranked by Euclidean distance, as the original evaluation does. Embedding runs in
 eval mode under torch.inference_mode, in batches of `batch_size` clouds.
 
-`PointNetMethod` is shared with `lpdnet`, whose input adds ten local features per point. For the
-trainer it exposes the network (`net`), `batch(clouds, augment)`, the network input of a list of
-scans, and `forward(batch)`, the (B, 256) descriptors. This module does not import torch.
-
-Training lands in a later release: until then the method refuses to embed without weights.
+`PointNetMethod` is shared with `lpdnet`, whose input adds ten local features per point. Both are
+trainable (vinebench.methods.base.Trainable) as their code trains them: on quadruplet tuples
+(vinebench.train.quadruplets) with the lazy quadruplet loss (vinebench.methods.quadruplet), without
+augmentation, each scan's 4,096 points the same seeded choice as for embedding. Until weights are
+loaded or trained the method refuses to embed. This module does not import torch.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 
 SAMPLING = PointSampling().as_config()
 DEFAULTS = {"device": "auto", "batch_size": 8, "threads": None, **SAMPLING}
+RUNTIME = ("device", "batch_size", "threads")  # where and how fast it runs, not what it computes
 
 
 class PointNetMethod(LearnedMethod):
@@ -70,6 +71,50 @@ class PointNetMethod(LearnedMethod):
     def forward(self, batch: torch.Tensor) -> torch.Tensor:
         """(B, 256) L2-normalised descriptors of a `batch()` tensor, in the network's current mode."""
         return self.net(batch)
+
+    # ---- training (vinebench.methods.base.Trainable) -------------------------------------------
+    @property
+    def network(self):
+        return self.net
+
+    def initialise(self, seed: int) -> None:
+        """A freshly initialised network, its weights drawn from `seed` (torch's global random
+        state is left as it was)."""
+        import torch
+
+        from vinebench.methods.pointnet_nets import build_network
+
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            net = build_network(self.meta.name)
+        self.net = net.to(self.device).eval()
+        self.weights_hash = None
+        self.weights_path = None
+
+    def model_config(self) -> dict[str, Any]:
+        return {k: v for k, v in self.config.items() if k not in RUNTIME}
+
+    def training_module(self):
+        from vinebench.methods.pointnet_nets import GlobalDescriptor
+
+        return GlobalDescriptor(self.net)
+
+    def training_batch(self, clouds: Sequence[np.ndarray], augment=None) -> torch.Tensor:
+        """The (B, points, channels) input of the clouds, as embedding makes it."""
+        if augment is not None:
+            raise VinebenchError(f"{self.meta.name} trains without augmentation, as its code does: "
+                                 "use a recipe with augment=False")
+        return self.batch(clouds)
+
+    def training_loss(self, options, quadruplets=None):
+        """The lazy quadruplet loss of batches of whole tuples (laid out as
+        vinebench.train.quadruplets makes them)."""
+        from vinebench.methods.quadruplet import quadruplet_loss
+
+        if quadruplets is None:
+            raise VinebenchError(f"{self.meta.name} trains on quadruplet tuples: its recipe must "
+                                 "give TrainSettings.quadruplets")
+        return quadruplet_loss(quadruplets.positives, quadruplets.negatives)
 
     # ---- embedding ---------------------------------------------------------------------------
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:

@@ -13,6 +13,8 @@ with margins m1 = 0.5 and m2 = 0.2. "Lazy": the maximum over the negatives, not 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
+
 import torch
 
 MARGIN1 = 0.5
@@ -30,3 +32,22 @@ def lazy_quadruplet(query: torch.Tensor, positives: torch.Tensor, negatives: tor
     first = (margin1 + closest - to_query).clamp(min=0).amax(dim=1)
     other = (margin2 + closest - to_other).clamp(min=0).amax(dim=1)
     return first.mean() + other.mean()
+
+
+def quadruplet_loss(positives: int, negatives: int, margin1: float = MARGIN1, margin2: float = MARGIN2
+                    ) -> Callable[[Mapping[str, torch.Tensor], torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The trainer's loss for batches of whole tuples of 2 + positives + negatives elements (query,
+    positives, negatives, other negative): the lazy quadruplet loss of the 'global' descriptors.
+    The trainer's radius masks play no part: the tuples say who is positive and negative."""
+    size = 2 + positives + negatives
+
+    def loss(outputs: Mapping[str, torch.Tensor], _positives: torch.Tensor,
+             _negatives: torch.Tensor) -> torch.Tensor:
+        x = outputs["global"]
+        if x.shape[0] % size:
+            raise ValueError(f"a batch of {x.shape[0]} descriptors is not whole tuples of {size}")
+        t = x.reshape(-1, size, x.shape[1])
+        return lazy_quadruplet(t[:, 0], t[:, 1:1 + positives], t[:, 1 + positives:-1], t[:, -1],
+                               margin1, margin2)
+
+    return loss

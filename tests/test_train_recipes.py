@@ -32,9 +32,9 @@ def test_auto_is_paper_on_cuda_and_cpu_elsewhere():
 
 
 def test_paper_has_no_settings_for_an_unlisted_method():
-    with pytest.raises(VinebenchError, match="recipe 'paper' has no settings for method 'pointnetvlad'"):
-        recipe("paper").plan("pointnetvlad")
-    assert recipe("cpu").plan("pointnetvlad").settings == RECIPES["cpu"].default
+    with pytest.raises(VinebenchError, match="recipe 'paper' has no settings for method 'my_net'"):
+        recipe("paper").plan("my_net")
+    assert recipe("cpu").plan("my_net").settings == RECIPES["cpu"].default
 
 
 def test_schedules():

@@ -106,14 +106,30 @@ def test_a_suite_trains_its_learned_cells(tmp_path, monkeypatch):
 
     data = line_store(tmp_path / "store")
     monkeypatch.setitem(suites.SUITES, "mini", suites.Suite(
-        "mini", "test grid", "none.csv", ("random", "minkloc3dv2", "pointnetvlad"),
-        ("tempo_livox_zones",)))
+        "mini", "test grid", "none.csv", ("random", "minkloc3dv2"), ("tempo_livox_zones",)))
     training = {"recipe": "smoke", "epochs": 1, "batch_size": 16, "models": tmp_path / "models",
                 "say": lambda s: None}
     outcomes = run_suite("mini", [data], tmp_path / "out", quiet=True, training=training)
-    assert [o.status for o in outcomes] == ["done", "done", "missing"], [o.detail for o in outcomes]
-    assert outcomes[2].detail == "method 'pointnetvlad' has no trained weights and vinebench cannot train it"
+    assert [o.status for o in outcomes] == ["done", "done"], [o.detail for o in outcomes]
     assert outcomes[1].record["training"]["recipe"] == "smoke"
     assert "training" not in outcomes[0].record
     record = json.loads((tmp_path / "out/tempo-vine/tempo_livox_zones/minkloc3dv2.json").read_text())
     assert record["training"]["models"][0]["sha256"] == outcomes[1].record["training"]["models"][0]["sha256"]
+
+
+def test_a_learned_method_vinebench_cannot_train_is_a_missing_cell(tmp_path, monkeypatch):
+    from typing import Protocol, runtime_checkable
+
+    from vinebench.protocols import suites
+    from vinebench.suite import run_suite
+
+    @runtime_checkable
+    class Never(Protocol):
+        def a_method_no_class_has(self) -> None: ...
+
+    monkeypatch.setattr("vinebench.runner.Trainable", Never)
+    monkeypatch.setitem(suites.SUITES, "mini", suites.Suite(
+        "mini", "test grid", "none.csv", ("minkloc3dv2",), ("tempo_livox_zones",)))
+    (outcome,) = run_suite("mini", [line_store(tmp_path / "store")], tmp_path / "out", quiet=True)
+    assert outcome.status == "missing"
+    assert outcome.detail == "method 'minkloc3dv2' has no trained weights and vinebench cannot train it"

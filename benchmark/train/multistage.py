@@ -11,15 +11,18 @@ chunks (vinebench.train.sampler.shard), the descriptors are gathered so that eve
 same loss on the whole batch, and each rank backpropagates the gradient slices of its chunks; the
 gradient is scaled by the world size because DDP averages what the ranks add up. A rank without a
 chunk of a small batch backpropagates zeros through chunk 0, as DDP needs every rank in the
-reduction. BatchNorm statistics of every pass are recorded (vinebench.nn.batchstats) and applied
+reduction. The statistics of vinebench.nn BatchNorm layers (the sparse networks') are recorded for
+every pass, both stages as in MinkLoc3Dv2's training (vinebench.nn.batchstats), and applied
 afterwards in single-process order, stage-1 passes first: all ranks then hold the running
-statistics one process would have.
+statistics one process would have. Plain torch BatchNorm layers (the point networks', trained
+without multistage backprop in their code) keep theirs through stage 1, so that the gradient passes
+update them once per chunk, as one forward pass per batch does when the chunk is the batch.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from contextlib import nullcontext
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager, nullcontext
 from typing import Any
 
 import torch
@@ -58,7 +61,7 @@ def multistage_step(module: nn.Module, forward: Callable[[Any], Mapping[str, tor
 
     # Stage 1: descriptors of this rank's chunks, no graph.
     local: dict[str, list[torch.Tensor]] = {}
-    with torch.no_grad():
+    with torch.no_grad(), _running_statistics_kept(module, layers):
         for j in work:
             with batchstats.recording() as log:
                 out = module(make_input(0 if j is None else j))
@@ -92,6 +95,24 @@ def multistage_step(module: nn.Module, forward: Callable[[Any], Mapping[str, tor
 
     apply_batch_statistics(passes, layers, len(slices), group)
     return float(loss.detach())
+
+
+@contextmanager
+def _running_statistics_kept(module: nn.Module, layers: Sequence[nn.Module]) -> Iterator[None]:
+    """Plain torch BatchNorm layers (the point networks') keep their running statistics through
+    the block, so that only the gradient passes update them, once per chunk, as plain training
+    would; vinebench.nn.BatchNorm layers are handled by batchstats instead."""
+    recorded = {id(layer.bn) for layer in layers}
+    plain = [m for m in module.modules()
+             if isinstance(m, nn.modules.batchnorm._BatchNorm) and id(m) not in recorded]
+    saved = [[b.clone() for b in m.buffers()] for m in plain]
+    try:
+        yield
+    finally:
+        with torch.no_grad():
+            for m, buffers in zip(plain, saved):
+                for b, old in zip(m.buffers(), buffers):
+                    b.copy_(old)
 
 
 def _gather(local: torch.Tensor, slices: Sequence[slice], group: Group) -> torch.Tensor:

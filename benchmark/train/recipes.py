@@ -14,9 +14,11 @@ that keys the trained model.
 - `smoke`: a few small batches, for tests and CI.
 - `auto`: `paper` on a CUDA device, `cpu` otherwise.
 
-Methods with other optimisers, schedules or losses (PointNetVLAD, LPD-Net: Adam 5e-5, x0.9 every
-5 epochs down to 1e-5, lazy quadruplet loss) get entries of their own: `Schedule(kind="step")`
-covers their schedule, and a method's loss reads the options it needs from `TrainSettings.loss`.
+PointNetVLAD and LPD-Net train on quadruplet tuples (`TrainSettings.quadruplets`, see
+vinebench.train.quadruplets) with their own settings in every recipe: `paper` is PointNetVLAD's
+code (batches of 2 tuples of a query, 2 positives, 18 negatives and another negative, 20 epochs,
+Adam 5e-5 x 0.9 every 5 epochs down to 1e-5, no weight decay, hard negatives mined from cached
+embeddings; LPD-Net's code trains the same way).
 """
 
 from __future__ import annotations
@@ -70,11 +72,41 @@ class Schedule:
 
 
 @dataclass(frozen=True)
+class QuadrupletSettings:
+    """The tuples of PointNetVLAD's training (vinebench.train.quadruplets): `positives` and
+    `negatives` per query; from epoch `mine_from` (counted from 1) on, `hard` of the negatives are
+    the closest in descriptor space among up to `sampled` of the query's negatives, with the
+    descriptors cached at the start of the epoch for the epoch's queries and for `pool` training
+    scans (None: all, as the original code)."""
+
+    positives: int = 2
+    negatives: int = 18
+    hard: int = 10
+    sampled: int = 4000
+    mine_from: int = 2
+    pool: int | None = None
+
+    @property
+    def size(self) -> int:
+        """Elements of one tuple: the query, its positives and negatives, the other negative."""
+        return 2 + self.positives + self.negatives
+
+    def __post_init__(self) -> None:
+        if self.positives < 1 or self.negatives < 1:
+            raise RecipeError("a quadruplet needs at least one positive and one negative")
+        if not 0 <= self.hard <= self.negatives:
+            raise RecipeError(f"hard negatives {self.hard}: give 0 to negatives ({self.negatives})")
+        if self.mine_from < 1 or self.sampled < 1 or (self.pool is not None and self.pool < 1):
+            raise RecipeError("mine_from, sampled and pool must be positive")
+
+
+@dataclass(frozen=True)
 class TrainSettings:
     """How one method trains: optimiser, schedule, batches, loss options.
 
-    `batch_size` elements per batch (pairs from the sampler), embedded `chunk` at a time by
-    multistage backprop; `max_batches` caps the batches of an epoch (None: the whole epoch).
+    `batch_size` elements per batch (pairs from the sampler, or whole tuples with `quadruplets`),
+    embedded `chunk` at a time by multistage backprop; `max_batches` caps the batches of an epoch
+    (None: the whole epoch).
     """
 
     epochs: int
@@ -87,6 +119,7 @@ class TrainSettings:
     max_batches: int | None = None
     augment: bool = True
     loss: LossOptions = field(default_factory=LossOptions)
+    quadruplets: QuadrupletSettings | None = None
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -98,6 +131,11 @@ class TrainSettings:
             raise RecipeError(f"chunk must be positive, not {self.chunk}")
         if self.optimizer not in OPTIMIZERS:
             raise RecipeError(f"optimizer {self.optimizer!r}: use one of {', '.join(OPTIMIZERS)}")
+        q = self.quadruplets
+        if q is not None and self.batch_size % q.size:
+            raise RecipeError(f"batch size {self.batch_size}: give a multiple of {q.size}, the "
+                              f"elements of one tuple (a query, {q.positives} positives, "
+                              f"{q.negatives} negatives and another negative)")
 
 
 @dataclass(frozen=True)
@@ -110,7 +148,10 @@ class TrainingPlan:
     settings: TrainSettings
 
     def to_json(self) -> dict:
-        return json.loads(json.dumps(asdict(self)))
+        plan = json.loads(json.dumps(asdict(self)))
+        if plan["settings"]["quadruplets"] is None:  # pair training: the key it always had
+            del plan["settings"]["quadruplets"]
+        return plan
 
     def hash(self) -> str:
         return config_hash(self.to_json())
@@ -166,20 +207,42 @@ _ABLATIONS = tuple((f"minkunext+{v}", _SEED_VINE)
                    for v in (*(f"design{i}" for i in range(1, 5)),
                              *(f"dim{d}" for d in (256, 192, 128, 64, 32, 16))))
 
-PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt and MinkLoc3Dv2 code)", seed=42,
-               methods=(("minkunext_vine", _SEED_VINE), ("minkunext", _MINKUNEXT), *_ABLATIONS,
-                        ("minkloc3dv2", _MINKLOC3DV2)))
+_QUADRUPLETS = QuadrupletSettings()
+_POINTNETVLAD = TrainSettings(epochs=20, batch_size=2 * _QUADRUPLETS.size, chunk=2 * _QUADRUPLETS.size,
+                              schedule=Schedule("step", gamma=0.9, every=5, floor=1e-5), lr=5e-5,
+                              weight_decay=0.0, augment=False, quadruplets=_QUADRUPLETS)
+
+
+def _point_nets(settings: TrainSettings) -> tuple[tuple[str, TrainSettings], ...]:
+    return (("pointnetvlad", settings), ("lpdnet", settings))
+
+
+PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt, MinkLoc3Dv2 and PointNetVLAD code)",
+               seed=42, methods=(("minkunext_vine", _SEED_VINE), ("minkunext", _MINKUNEXT),
+                                 *_ABLATIONS, ("minkloc3dv2", _MINKLOC3DV2),
+                                 *_point_nets(_POINTNETVLAD)))
 
 # Calibrated on the default TEMPO-VINE twin's tempo_livox_zones (4,275 training scans) on the
 # 2-core machine: see the README's training section for the measured time and recall.
+# The point networks embed 4,096 points per cloud and train on tuples of 22: their budget is
+# counted in tuples (3 epochs of at most 4 batches of 4 tuples, 1,056 clouds, hard negatives from
+# a pool of 256 cached descriptors), at a higher learning rate than the paper's.
 CPU = Recipe("cpu", "a reduced budget for a 2-core CPU: small batches, few epochs", seed=42,
              default=TrainSettings(epochs=3, batch_size=256, chunk=32, max_batches=5,
-                                   schedule=_multistep(2), lr=2e-3, weight_decay=1e-4))
+                                   schedule=_multistep(2), lr=2e-3, weight_decay=1e-4),
+             methods=_point_nets(replace(
+                 _POINTNETVLAD, epochs=3, batch_size=4 * _QUADRUPLETS.size, chunk=_QUADRUPLETS.size,
+                 max_batches=4, lr=5e-4, schedule=_multistep(2),
+                 quadruplets=replace(_QUADRUPLETS, pool=256))))
 # Eight batches of 32, at a higher learning rate than the paper's to make up for the few steps:
 # on the tiny twin MinkUNeXt-VINE's loss on the test zones' scans falls clearly (tests/test_train_smoke).
 SMOKE = Recipe("smoke", "tests and CI: a few small batches on the tiny twin", seed=42,
                default=TrainSettings(epochs=2, batch_size=32, chunk=16, max_batches=4,
-                                     schedule=_multistep(), lr=3e-3, weight_decay=1e-4))
+                                     schedule=_multistep(), lr=3e-3, weight_decay=1e-4),
+               methods=_point_nets(replace(
+                   _POINTNETVLAD, epochs=2, batch_size=2 * _QUADRUPLETS.size,
+                   chunk=_QUADRUPLETS.size, max_batches=3, lr=1e-3, schedule=_multistep(),
+                   quadruplets=replace(_QUADRUPLETS, pool=64))))
 
 RECIPES: dict[str, Recipe] = {r.name: r for r in (PAPER, CPU, SMOKE)}
 RECIPE_NAMES = ("auto", *RECIPES)

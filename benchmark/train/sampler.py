@@ -24,7 +24,29 @@ PAIR = 2
 SAMPLER_STREAM = 1  # distinguishes the sampler's random stream from the augmentation's
 
 
-class PairBatchSampler:
+class EpochSampler:
+    """What the samplers share: seeded epochs and the state a checkpoint keeps (the next epoch)."""
+
+    seed: int
+    batch_size: int
+    max_batches: int | None
+    epoch: int
+    elements: int
+
+    def state_dict(self) -> dict:
+        return {"seed": self.seed, "batch_size": self.batch_size, "max_batches": self.max_batches,
+                "elements": self.elements, "epoch": self.epoch}
+
+    def load_state_dict(self, state: dict) -> None:
+        mine = self.state_dict()
+        for key in ("seed", "batch_size", "max_batches", "elements"):
+            if state.get(key) != mine[key]:
+                raise VinebenchError(f"sampler state has {key}={state.get(key)!r}, this run "
+                                     f"{mine[key]!r}")
+        self.epoch = int(state["epoch"])
+
+
+class PairBatchSampler(EpochSampler):
     def __init__(self, positives: Sequence[np.ndarray], batch_size: int, seed: int,
                  max_batches: int | None = None):
         if batch_size < 2 * PAIR or batch_size % PAIR:
@@ -36,6 +58,7 @@ class PairBatchSampler:
         self.batch_size = int(batch_size)
         self.seed = int(seed)
         self.max_batches = max_batches
+        self.elements = len(self.positives)
         self.epoch = 0
 
     def batches(self, epoch: int) -> list[np.ndarray]:
@@ -77,23 +100,11 @@ class PairBatchSampler:
             current += [anchor, second]
         return out
 
-    def next_epoch(self) -> list[np.ndarray]:
+    def next_epoch(self, embed=None) -> list[np.ndarray]:
+        """The next epoch's batches (`embed` is for samplers that mine; pairs need none)."""
         batches = self.batches(self.epoch)
         self.epoch += 1
         return batches
-
-    def state_dict(self) -> dict:
-        return {"seed": self.seed, "batch_size": self.batch_size, "max_batches": self.max_batches,
-                "elements": len(self.positives), "epoch": self.epoch}
-
-    def load_state_dict(self, state: dict) -> None:
-        mine = self.state_dict()
-        for key in ("seed", "batch_size", "max_batches", "elements"):
-            if state.get(key) != mine[key]:
-                raise VinebenchError(f"sampler state has {key}={state.get(key)!r}, this run "
-                                     f"{mine[key]!r}")
-        self.epoch = int(state["epoch"])
-
 
 def chunk_slices(batch_size: int, chunk: int) -> list[slice]:
     """The chunks of a batch of `batch_size` elements: consecutive slices of `chunk` elements."""

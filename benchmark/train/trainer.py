@@ -2,7 +2,8 @@
 
 `train(method, store, data, plan)` returns the model kept for the same inputs when there is one;
 otherwise it trains, checkpointing every epoch, and publishes the final weights. Each epoch draws
-its batches from the pair sampler, each batch goes through multistage backprop, and the learning
+its batches from the pair sampler (or the quadruplet sampler, which mines hard negatives with the
+network's descriptors at the epoch's start), each batch goes through multistage backprop, and the learning
 rate of an epoch comes from the plan's schedule. On CPU a run is a function of its inputs and seed:
 a run resumed from a checkpoint ends with the same weights, bit for bit, as one never stopped.
 """
@@ -25,7 +26,8 @@ from vinebench.methods.base import Trainable
 from vinebench.train.modelstore import ModelKey, ModelStore, TrainedModel
 from vinebench.train.multistage import multistage_step
 from vinebench.train.recipes import TrainingPlan
-from vinebench.train.sampler import PairBatchSampler, chunk_slices
+from vinebench.train.quadruplets import QuadrupletSampler
+from vinebench.train.sampler import EpochSampler, PairBatchSampler, chunk_slices
 from vinebench.train.tuples import TrainingSet
 
 
@@ -86,8 +88,8 @@ class _Run:
                 self.module, device_ids=[device] if device.type == "cuda" else None,
                 find_unused_parameters=True, broadcast_buffers=False)
             self.forward, self.no_sync = ddp, ddp.no_sync
-        self.loss_fn = method.training_loss(s.loss)
-        self.sampler = PairBatchSampler(data.positives, s.batch_size, plan.seed, s.max_batches)
+        self.loss_fn = method.training_loss(s.loss, s.quadruplets)
+        self.sampler = make_sampler(data, plan)
         self.history: list[dict] = []
         self.seconds = 0.0
 
@@ -114,7 +116,7 @@ class _Run:
         lr = self.plan.lr(epoch)
         for g in self.optimizer.param_groups:
             g["lr"] = lr
-        batches = self.sampler.next_epoch()
+        batches = self.sampler.next_epoch(self._descriptors)
         remaining = self.settings.epochs - epoch - 1
         bar.total = bar.n + len(batches) * (1 + remaining)
         bar.refresh()
@@ -155,6 +157,22 @@ class _Run:
                                self.group, self.no_sync)
         self.optimizer.step()
         return loss, float(pos.sum(axis=1).mean())
+
+    def _descriptors(self, items: np.ndarray) -> np.ndarray:
+        """The network's descriptors (its first output, in eval mode, without augmentation) of the
+        training scans `items`: what a mining sampler ranks negatives by."""
+        rows = self.data.store_rows[items]
+        parts = []
+        self.module.eval()
+        try:
+            with torch.no_grad():
+                for part in chunk_slices(len(items), self.settings.chunk):
+                    clouds = [self.store.cloud(int(r)) for r in rows[part]]
+                    out = self.module(self.method.training_batch(clouds))
+                    parts.append(next(iter(out.values())).float().cpu().numpy())
+        finally:
+            self.module.train()
+        return np.concatenate(parts)
 
     def _state(self) -> dict:
         return {"identity": self.identity, "plan": self.plan.to_json(),
@@ -197,6 +215,15 @@ class _Run:
             model = self.models.lookup(self.key)
         self.method.network.eval()
         return model
+
+
+def make_sampler(data: TrainingSet, plan: TrainingPlan) -> EpochSampler:
+    """The plan's batches: quadruplet tuples when its settings have them, else pairs."""
+    s = plan.settings
+    if s.quadruplets is not None:
+        return QuadrupletSampler(data.positives, data.non_negatives, s.batch_size, plan.seed,
+                                 s.quadruplets, s.max_batches)
+    return PairBatchSampler(data.positives, s.batch_size, plan.seed, s.max_batches)
 
 
 def settings_summary(plan: TrainingPlan) -> str:
