@@ -23,6 +23,9 @@ __all__ = ["LearnedMethod", "UntrainedError", "WeightsError", "build_for_benchma
            "state_hash"]
 
 
+RUNTIME_KEYS = ("device", "batch_size", "threads")  # where and how fast a network runs
+
+
 class UntrainedError(VinebenchError):
     """A learned method asked to embed before any weights were loaded."""
 
@@ -49,6 +52,7 @@ class LearnedMethod:
             raise VinebenchError(f"{meta.name}: batch_size must be a positive integer, not {batch!r}")
         self.batch_size = batch
         prepare(self.device, self.config.get("threads"))
+        self._build_net = build_net
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(0)
             self.net = build_net()
@@ -62,6 +66,27 @@ class LearnedMethod:
             raise UntrainedError(f"method {self.meta.name} has no trained weights: pass --weights "
                                  f"PATH, or train it with `vinebench train --method "
                                  f"{self.meta.name} --protocol P`")
+
+    # ---- what the trainer needs of every learned method (vinebench.methods.base.Trainable) ------
+    @property
+    def network(self):
+        return self.net
+
+    def initialise(self, seed: int) -> None:
+        """A freshly initialised network, its weights drawn from `seed` (torch's global random
+        state is left as it was)."""
+        import torch
+
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            net = self._build_net()
+        self.net = net.to(self.device).eval()
+        self.weights_hash = None
+        self.weights_path = None
+
+    def model_config(self) -> dict[str, Any]:
+        """The settings that decide the trained model (not where or how fast it runs)."""
+        return {k: v for k, v in self.config.items() if k not in RUNTIME_KEYS}
 
     # ---- weights -----------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

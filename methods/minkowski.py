@@ -103,28 +103,6 @@ class SparseNetMethod(LearnedMethod):
         return out
 
     # ---- training (vinebench.methods.base.Trainable) ---------------------------------------
-    @property
-    def network(self):
-        return self.net
-
-    def initialise(self, seed: int) -> None:
-        """A freshly initialised network, its weights drawn from `seed` (torch's global random
-        state is left as it was)."""
-        import torch
-
-        from vinebench.methods.minkowski_nets import build_network
-
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            net = build_network(self._name, self.config)
-        self.net = net.to(self.device).eval()
-        self.weights_hash = None
-        self.weights_path = None
-
-    def model_config(self) -> dict[str, Any]:
-        """The settings that decide the trained model (not where or how fast it runs)."""
-        return {k: v for k, v in self.config.items() if k not in RUNTIME}
-
     def training_module(self):
         from vinebench.methods.minkowski_nets import DescriptorOutputs
 

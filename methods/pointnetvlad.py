@@ -31,7 +31,6 @@ if TYPE_CHECKING:
 
 SAMPLING = PointSampling().as_config()
 DEFAULTS = {"device": "auto", "batch_size": 8, "threads": None, **SAMPLING}
-RUNTIME = ("device", "batch_size", "threads")  # where and how fast it runs, not what it computes
 
 
 class PointNetMethod(LearnedMethod):
@@ -73,27 +72,6 @@ class PointNetMethod(LearnedMethod):
         return self.net(batch)
 
     # ---- training (vinebench.methods.base.Trainable) -------------------------------------------
-    @property
-    def network(self):
-        return self.net
-
-    def initialise(self, seed: int) -> None:
-        """A freshly initialised network, its weights drawn from `seed` (torch's global random
-        state is left as it was)."""
-        import torch
-
-        from vinebench.methods.pointnet_nets import build_network
-
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            net = build_network(self.meta.name)
-        self.net = net.to(self.device).eval()
-        self.weights_hash = None
-        self.weights_path = None
-
-    def model_config(self) -> dict[str, Any]:
-        return {k: v for k, v in self.config.items() if k not in RUNTIME}
-
     def training_module(self):
         from vinebench.methods.pointnet_nets import GlobalDescriptor
 
