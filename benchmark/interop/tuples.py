@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.neighbors import KDTree
+
+from vinebench.train.tuples import neighbours
 
 
 @dataclass(frozen=True)
@@ -34,21 +35,5 @@ def training_tuples(xy: np.ndarray, radii: tuple[float, float]) -> TrainingTuple
     positive, non_negative = radii
     if not 0 < positive <= non_negative:
         raise ValueError(f"tuple radii {radii}: need 0 < positive <= non-negative")
-    near = closer_than(xy, non_negative)
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    positives = []
-    for i, idx in enumerate(near):
-        d = np.hypot(*(xy[idx] - xy[i]).T)
-        positives.append(idx[(d < positive) & (idx != i)])
-    return TrainingTuples(positives, near)
-
-
-def closer_than(xy: np.ndarray, radius: float) -> list[np.ndarray]:
-    """For each position, the sorted indices of the positions strictly closer than `radius`."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    if len(xy) == 0:
-        return []
-    # UTM coordinates are large; centre them so the distances keep their precision.
-    centred = xy - xy.mean(axis=0)
-    found, dist = KDTree(centred).query_radius(centred, r=radius, return_distance=True)
-    return [np.sort(idx[d < radius]).astype(np.int64) for idx, d in zip(found, dist)]
+    return TrainingTuples(list(neighbours(xy, positive, include_self=False)),
+                          list(neighbours(xy, non_negative, include_self=True)))

@@ -78,7 +78,9 @@ class TrainingSet:
 def neighbours(xy: np.ndarray, radius: float, include_self: bool) -> tuple[np.ndarray, ...]:
     """Sorted indices of the points strictly closer than `radius` to each point."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    centred = xy - xy.mean(axis=0) if len(xy) else xy  # UTM values are large
+    if len(xy) == 0:
+        return ()
+    centred = xy - xy.mean(axis=0)  # UTM values are large
     tree = KDTree(centred)
     found, dist = tree.query_radius(centred, r=radius, return_distance=True)
     out = []
