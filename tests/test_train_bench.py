@@ -34,3 +34,15 @@ def test_bench_train_options_are_checked():
     code = main(["bench", "train", "--method", "scan_context", "--batch-sizes", "4", "--output",
                  "/dev/null"])
     assert code == 2
+
+
+def test_bench_train_times_a_point_network_on_whole_tuples(tmp_path, capsys):
+    out = tmp_path / "train.json"
+    code = main(["bench", "train", "--method", "pointnetvlad", "--batch-sizes", "20", "--output",
+                 str(out)])
+    assert code == 2 and "multiples of 22" in capsys.readouterr().err
+    code = main(["bench", "train", "--method", "pointnetvlad", "--batch-sizes", "22", "--chunk", "11",
+                 "--points", "2000", "--steps", "1", "--threads", "1", "--output", str(out)])
+    assert code == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert (row["batch"], row["chunk"], row["voxels"]) == (22, 11, None) and row["clouds_per_s"] > 0

@@ -2,7 +2,8 @@
 
 Each (method, batch size) is measured in a child process of its own, so that its peak resident
 memory (getrusage's ru_maxrss) is its own: the child builds the method, makes a batch of random
-vineyard-like scans (see `bench embed`) paired into positives, runs `--steps` training steps of
+vineyard-like scans (see `bench embed`) paired into positives (laid out as quadruplet tuples for
+PointNetVLAD and LPD-Net, whose batch sizes are multiples of a tuple's 22 clouds), runs `--steps` training steps of
 multistage backprop (chunks of `--chunk` clouds) with Adam after one warm-up step, and reports
 - clouds_per_s: batch clouds trained per second (each cloud is embedded twice: once without and
   once with gradients, as multistage backprop does);
@@ -61,6 +62,7 @@ def measure(spec: str, batch: int, chunk: int, points: int, steps: int,
     from vinebench.train.cells import trainable_method
     from vinebench.train.losses import LossOptions
     from vinebench.train.multistage import multistage_step
+    from vinebench.train.recipes import recipe
     from vinebench.train.sampler import chunk_slices
 
     if threads:
@@ -68,7 +70,7 @@ def measure(spec: str, batch: int, chunk: int, points: int, steps: int,
     method = trainable_method(spec, "cpu")
     module = method.training_module().train()
     optimizer = torch.optim.Adam(module.parameters(), lr=1e-3, weight_decay=1e-4)
-    loss_fn = method.training_loss(LossOptions())
+    loss_fn = method.training_loss(LossOptions(), recipe("cpu").plan(spec).settings.quadruplets)
     scans = random_scans(batch, points, seed=1)
     scans[1::2] = [s + np.float32(0.05) for s in scans[0::2]]  # each odd scan repeats its pair
     pos = torch.zeros(batch, batch, dtype=torch.bool)
@@ -76,7 +78,8 @@ def measure(spec: str, batch: int, chunk: int, points: int, steps: int,
     pos[idx, idx + 1] = pos[idx + 1, idx] = True
     neg = ~pos & ~torch.eye(batch, dtype=torch.bool)
     slices = chunk_slices(batch, chunk)
-    voxels = float(np.mean([len(method.voxelise(s)) for s in scans]))
+    voxelise = getattr(method, "voxelise", None)  # the sparse networks'; the point ones take points
+    voxels = float(np.mean([len(voxelise(s)) for s in scans])) if voxelise else None
 
     def step() -> None:
         optimizer.zero_grad(set_to_none=True)
@@ -92,7 +95,7 @@ def measure(spec: str, batch: int, chunk: int, points: int, steps: int,
     seconds = (time.perf_counter() - t0) / steps
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {"method": spec, "batch": batch, "chunk": chunk, "points": points,
-            "voxels": int(round(voxels)), "s_per_step": round(seconds, 3),
+            "voxels": None if voxels is None else int(round(voxels)), "s_per_step": round(seconds, 3),
             "clouds_per_s": round(batch / seconds, 3), "rss_base_mb": round(base, 1),
             "rss_peak_mb": round(peak, 1), "train_mb": round(peak - base, 1),
             "threads": torch.get_num_threads()}
@@ -104,11 +107,18 @@ def main(args) -> int:
         raise VinebenchError("--method names no method")
     if args.chunk < 1 or args.steps < 1:
         raise VinebenchError("--chunk and --steps must be at least 1")
+    from vinebench.train.recipes import recipe
+
     for spec in specs:
         name, _ = parse_method_spec(spec)
         if not method_entry(name).meta.learned:
             raise VinebenchError(f"method {name!r} is {method_entry(name).meta.kind}: bench train "
                                  "times learned methods")
+        tuples = recipe("cpu").plan(spec).settings.quadruplets
+        if tuples is not None and any(b % tuples.size for b in parse_batches(args.batch_sizes)):
+            raise VinebenchError(f"{spec} trains on tuples of {tuples.size} clouds: give "
+                                 f"--batch-sizes in multiples of {tuples.size} (e.g. "
+                                 f"{tuples.size},{4 * tuples.size})")
     env = {**os.environ}
     env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     rows = []
