@@ -127,6 +127,8 @@ def test_paper_recipe_of_the_point_networks_is_their_codes():
             5e-5, 5e-5, 4.5e-5, 4.05e-5, 1e-5]
         q = s.quadruplets
         assert (q.positives, q.negatives, q.hard, q.sampled, q.pool) == (2, 18, 10, 4000, None)
+    assert recipe("cpu").plan("lpdnet").settings.chunk == 4  # LPD-Net's graphs: ~14 GB for 22
+    assert recipe("cpu").plan("pointnetvlad").settings.chunk == 22
     assert recipe("paper").plan("minkunext_vine").settings.quadruplets is None
     assert "quadruplets" not in recipe("cpu").plan("minkunext_vine").to_json()["settings"]
 

@@ -213,8 +213,13 @@ _POINTNETVLAD = TrainSettings(epochs=20, batch_size=2 * _QUADRUPLETS.size, chunk
                               weight_decay=0.0, augment=False, quadruplets=_QUADRUPLETS)
 
 
-def _point_nets(settings: TrainSettings) -> tuple[tuple[str, TrainSettings], ...]:
-    return (("pointnetvlad", settings), ("lpdnet", settings))
+def _point_nets(settings: TrainSettings, lpdnet_chunk: int | None = None
+                ) -> tuple[tuple[str, TrainSettings], ...]:
+    """PointNetVLAD's and LPD-Net's settings; LPD-Net's graph blocks hold (clouds, 128, points, 20)
+    edge features, about 14 GB for a chunk of 22 clouds of 4,096 points on the CPU, hence smaller
+    chunks where memory is short."""
+    lpd = settings if lpdnet_chunk is None else replace(settings, chunk=lpdnet_chunk)
+    return (("pointnetvlad", settings), ("lpdnet", lpd))
 
 
 PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt, MinkLoc3Dv2 and PointNetVLAD code)",
@@ -233,7 +238,7 @@ CPU = Recipe("cpu", "a reduced budget for a 2-core CPU: small batches, few epoch
              methods=_point_nets(replace(
                  _POINTNETVLAD, epochs=3, batch_size=4 * _QUADRUPLETS.size, chunk=_QUADRUPLETS.size,
                  max_batches=4, lr=5e-4, schedule=_multistep(2),
-                 quadruplets=replace(_QUADRUPLETS, pool=256))))
+                 quadruplets=replace(_QUADRUPLETS, pool=256)), lpdnet_chunk=4))
 # Eight batches of 32, at a higher learning rate than the paper's to make up for the few steps:
 # on the tiny twin MinkUNeXt-VINE's loss on the test zones' scans falls clearly (tests/test_train_smoke).
 SMOKE = Recipe("smoke", "tests and CI: a few small batches on the tiny twin", seed=42,
@@ -242,7 +247,7 @@ SMOKE = Recipe("smoke", "tests and CI: a few small batches on the tiny twin", se
                methods=_point_nets(replace(
                    _POINTNETVLAD, epochs=2, batch_size=2 * _QUADRUPLETS.size,
                    chunk=_QUADRUPLETS.size, max_batches=3, lr=1e-3, schedule=_multistep(),
-                   quadruplets=replace(_QUADRUPLETS, pool=64))))
+                   quadruplets=replace(_QUADRUPLETS, pool=64)), lpdnet_chunk=4))
 
 RECIPES: dict[str, Recipe] = {r.name: r for r in (PAPER, CPU, SMOKE)}
 RECIPE_NAMES = ("auto", *RECIPES)
