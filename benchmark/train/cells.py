@@ -131,11 +131,13 @@ def models_for_splits(method, store: DatasetStore, table: pd.DataFrame, splits: 
     for members, data in group_splits(store, table, splits):
         key = model_key(method, data, plan)
         cells = ", ".join(splits[i].label for i in members)
-        if models.lookup(key) is None:
+        model = models.lookup(key)  # reads and hashes model.pth: once
+        if model is None:
             d = data.describe()
             say(f"no trained {plan.method} for {cells} yet: training it ({d['scans']} training "
                 f"scans; {settings_summary(plan)})")
-        model = train(method, store, data, plan, models=models, resume=True, quiet=quiet, say=say)
+            model = train(method, store, data, plan, models=models, resume=True, quiet=quiet,
+                          say=say)
         say(f"{plan.method} for {cells}: {'the kept' if model.reused else 'the new'} model "
             f"{model.weights} (sha256 {model.sha256[:16]})")
         out.append(SplitModel(tuple(members), model))
