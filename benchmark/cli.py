@@ -8,6 +8,7 @@ import os
 import signal
 import sys
 import warnings
+from collections.abc import Callable
 
 from vinebench import __version__
 from vinebench.errors import VinebenchError, file_system_error
@@ -40,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _terminate(signum, frame) -> None:
     global _terminated
+    if _terminated:  # a repeated SIGTERM must not cut short the clean-up of the first
+        return
     _terminated = True
     raise Terminated()
 
@@ -55,15 +58,24 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _quiet_library_warnings()
+    return run_command(args.func, args)
+
+
+def run_command(func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
+    """func(args) and its exit code, with SIGTERM handled as Ctrl-C is. A SIGTERM that lands
+    while the handler is being put back (after func returned or failed) still ends in 143."""
     global _terminated
     _terminated = False
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return int(args.func(args) or 0)
-    except (KeyboardInterrupt, Exception) as exc:
+        try:
+            return int(func(args) or 0)
+        except (KeyboardInterrupt, Exception) as exc:
+            return _report(exc)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+    except Terminated as exc:
         return _report(exc)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _report(exc: BaseException) -> int:

@@ -433,6 +433,30 @@ def test_sigterm_ends_a_run_like_ctrl_c(tmp_path, isolated_cache):
     assert not out.exists() or [p for p in out.rglob("*") if p.is_file()] == []
 
 
+def test_a_repeated_sigterm_lets_the_first_ones_clean_up_finish(capsys):
+    from vinebench.cli import run_command
+
+    steps = []
+
+    def command(args):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+            steps.append("not reached")
+        except BaseException:
+            os.kill(os.getpid(), signal.SIGTERM)  # a supervisor that sends it again
+            for _ in range(100):
+                time.sleep(0.001)
+            steps.append("cleaned up")
+            raise
+
+    before = signal.getsignal(signal.SIGTERM)
+    assert run_command(command, None) == 143
+    assert steps == ["cleaned up"]
+    assert "terminated; nothing half-written was kept" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) == before
+
+
 def test_sigterm_ends_a_synth_build_and_removes_its_folders(tmp_path, isolated_cache):
     out = tmp_path / "twins" / "tempo"
     proc = subprocess.Popen([sys.executable, "-m", "vinebench", "data", "synth", "--dataset",
