@@ -7,9 +7,10 @@
   Smooth AP loss of scans it never trained on (the test zones' scans, batched by the pair sampler,
   without augmentation) falls clearly below the untrained network's.
 
-The slow test trains the cpu recipe on the default TEMPO-VINE twin, where Recall@1 rises clearly too
-(the README gives the numbers); its recall is computed on the zone protocol's pairs among every fifth
-run, to keep the embedding short.
+The slow tests train the cpu recipe on default twins, where Recall@1 rises clearly too (the README
+gives the numbers): MinkUNeXt-VINE on TEMPO-VINE, and PointNetVLAD on BLT, whose point networks
+learn too slowly for a smoke budget (about two points of Recall@1 on the tiny BLT twin); the recall
+is computed on the zone protocol's pairs among every fifth run, to keep the embedding short.
 """
 
 from __future__ import annotations
@@ -52,13 +53,13 @@ def tiny(tiny_twins_cache):
     return twin_split("tiny", tiny_twins_cache)
 
 
-def untrained_and_trained(store, table, split, recipe: str, models):
+def untrained_and_trained(store, table, split, recipe: str, models, name: str = "minkunext_vine"):
     """(the untrained network, the network after `recipe`), both ready to embed."""
-    plan = plan_for("minkunext_vine", recipe, "cpu")
-    untrained = trainable_method("minkunext_vine", "cpu")
+    plan = plan_for(name, recipe, "cpu")
+    untrained = trainable_method(name, "cpu")
     untrained.initialise(plan.seed)
     untrained.allow_untrained = True
-    method = trainable_method("minkunext_vine", "cpu")
+    method = trainable_method(name, "cpu")
     model = train(method, store, training_set(store, table, split), plan, models=ModelStore(models),
                   quiet=True, say=lambda s: None)
     method.load_weights(model.weights)
@@ -132,6 +133,17 @@ def test_smoke_training_raises_recall_at_1_on_the_tiny_blt_twin(tiny_blt, tmp_pa
 def test_cpu_training_raises_recall_at_1_on_the_default_twin(tmp_path_factory):
     twin = twin_split("default", tmp_path_factory.mktemp("cache"))
     untrained, trained = untrained_and_trained(*twin, "cpu", tmp_path_factory.mktemp("models"))
+    before, queries = recall_at_1(untrained, *twin)
+    after, _ = recall_at_1(trained, *twin)
+    assert queries > 2000
+    assert after >= before + 5.0, f"Recall@1 {before:.1f} -> {after:.1f}"
+
+
+@pytest.mark.slow
+def test_cpu_training_raises_pointnetvlads_recall_at_1_on_the_default_blt_twin(tmp_path_factory):
+    twin = twin_split("default", tmp_path_factory.mktemp("cache"), "blt", "blt_zones")
+    untrained, trained = untrained_and_trained(*twin, "cpu", tmp_path_factory.mktemp("models"),
+                                               "pointnetvlad")
     before, queries = recall_at_1(untrained, *twin)
     after, _ = recall_at_1(trained, *twin)
     assert queries > 2000
