@@ -130,20 +130,14 @@ def test_smoke_training_raises_recall_at_1_on_the_tiny_blt_twin(tiny_blt, tmp_pa
 
 
 @pytest.mark.slow
-def test_cpu_training_raises_recall_at_1_on_the_default_twin(tmp_path_factory):
-    twin = twin_split("default", tmp_path_factory.mktemp("cache"))
-    untrained, trained = untrained_and_trained(*twin, "cpu", tmp_path_factory.mktemp("models"))
-    before, queries = recall_at_1(untrained, *twin)
-    after, _ = recall_at_1(trained, *twin)
-    assert queries > 2000
-    assert after >= before + 5.0, f"Recall@1 {before:.1f} -> {after:.1f}"
-
-
-@pytest.mark.slow
-def test_cpu_training_raises_pointnetvlads_recall_at_1_on_the_default_blt_twin(tmp_path_factory):
-    twin = twin_split("default", tmp_path_factory.mktemp("cache"), "blt", "blt_zones")
-    untrained, trained = untrained_and_trained(*twin, "cpu", tmp_path_factory.mktemp("models"),
-                                               "pointnetvlad")
+@pytest.mark.parametrize("name, dataset, protocol_name", [
+    ("minkunext_vine", "tempo-vine", "tempo_livox_zones"),
+    ("pointnetvlad", "blt", "blt_zones"),
+])
+def test_cpu_training_raises_recall_at_1_on_a_default_twin(name, dataset, protocol_name,
+                                                           tmp_path_factory):
+    twin = twin_split("default", tmp_path_factory.mktemp("cache"), dataset, protocol_name)
+    untrained, trained = untrained_and_trained(*twin, "cpu", tmp_path_factory.mktemp("models"), name)
     before, queries = recall_at_1(untrained, *twin)
     after, _ = recall_at_1(trained, *twin)
     assert queries > 2000
