@@ -68,10 +68,10 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
 
 STYLE = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 1.5rem auto;
-       max-width: 1400px; padding: 0 1rem; color: #1b1b1b; line-height: 1.4; }
+       max-width: 1600px; padding: 0 1rem; color: #1b1b1b; line-height: 1.4; }
 h1 { font-size: 1.6rem; margin-bottom: 0.2rem; } h2 { margin-top: 2rem; border-bottom: 1px solid #ddd; }
 table { border-collapse: collapse; font-size: 0.85rem; margin: 0.5rem 0; }
-th, td { padding: 0.25rem 0.5rem; border-bottom: 1px solid #e5e5e5; text-align: left; white-space: nowrap; }
+th, td { padding: 0.25rem 0.4rem; border-bottom: 1px solid #e5e5e5; text-align: left; white-space: nowrap; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
 thead th { background: #f3f5f7; position: sticky; top: 0; }
 #leaderboard thead th { cursor: pointer; user-select: none; }
