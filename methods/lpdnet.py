@@ -6,9 +6,9 @@ neighbourhood and min-max normalised over the cloud (vinebench.methods.lpd_featu
 input. The network (vinebench.methods.pointnet_nets) follows the original TensorFlow code and has
 its parameter count; its descriptor is L2-normalised and ranked by Euclidean distance. There is no
 PyTorch port of LPD-Net, so the checkpoints that load are vinebench's own (module names in
-vinebench.methods.pointnet_nets). This module does not import torch.
-
-Training lands in a later release: until then the method refuses to embed without weights.
+vinebench.methods.pointnet_nets). It trains as `pointnetvlad` does (quadruplet tuples, the lazy
+quadruplet loss) and, like it, refuses to embed until weights are loaded or trained. This module
+does not import torch.
 """
 
 from __future__ import annotations
