@@ -119,14 +119,26 @@ def test_the_loss_reads_whole_tuples_in_their_layout():
         loss({"global": x[:-1]}, masks, masks)
 
 
-def test_paper_recipe_of_the_point_networks_is_their_codes():
-    for name in ("pointnetvlad", "lpdnet"):
-        s = recipe("paper").plan(name).settings
-        assert (s.epochs, s.batch_size, s.lr, s.weight_decay, s.augment) == (20, 44, 5e-5, 0.0, False)
-        assert [round(s.schedule.lr(s.lr, e), 12) for e in (0, 4, 5, 10, 100)] == [
-            5e-5, 5e-5, 4.5e-5, 4.05e-5, 1e-5]
-        q = s.quadruplets
-        assert (q.positives, q.negatives, q.hard, q.sampled, q.pool) == (2, 18, 10, 4000, None)
+@pytest.mark.parametrize("name, tuples, negatives", [
+    ("pointnetvlad", 2, 18),  # train_pointnetvlad.py: batch_num_queries 2, negatives_per_query 18
+    ("lpdnet", 1, 14),        # train_lpdnet.py: batch_num_queries 1, negatives_per_query 14
+])
+def test_paper_recipe_of_the_point_networks_is_their_codes(name, tuples, negatives):
+    s = recipe("paper").plan(name).settings
+    size = 2 + 2 + negatives
+    assert (s.epochs, s.batch_size, s.chunk, s.lr, s.weight_decay, s.augment) == (
+        20, tuples * size, tuples * size, 5e-5, 0.0, False)
+    assert [round(s.schedule.lr(s.lr, e), 12) for e in (0, 4, 5, 10, 100)] == [
+        5e-5, 5e-5, 4.5e-5, 4.05e-5, 1e-5]
+    q = s.quadruplets
+    assert (q.positives, q.negatives, q.hard, q.sampled, q.pool, q.size) == (
+        2, negatives, 10, 4000, None, size)
+
+
+def test_reduced_recipes_of_the_point_networks():
+    for name in ("cpu", "smoke"):  # both networks on PointNetVLAD's tuples
+        assert {recipe(name).plan(m).settings.quadruplets.negatives
+                for m in ("pointnetvlad", "lpdnet")} == {18}
     assert recipe("cpu").plan("lpdnet").settings.chunk == 4  # LPD-Net's graphs: ~14 GB for 22
     assert recipe("cpu").plan("pointnetvlad").settings.chunk == 22
     assert recipe("paper").plan("minkunext_vine").settings.quadruplets is None

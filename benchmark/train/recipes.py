@@ -15,10 +15,11 @@ that keys the trained model.
 - `auto`: `paper` on a CUDA device, `cpu` otherwise.
 
 PointNetVLAD and LPD-Net train on quadruplet tuples (`TrainSettings.quadruplets`, see
-vinebench.train.quadruplets) with their own settings in every recipe: `paper` is PointNetVLAD's
-code (batches of 2 tuples of a query, 2 positives, 18 negatives and another negative, 20 epochs,
-Adam 5e-5 x 0.9 every 5 epochs down to 1e-5, no weight decay, hard negatives mined from cached
-embeddings; LPD-Net's code trains the same way).
+vinebench.train.quadruplets) with their own settings in every recipe. `paper` is their code:
+PointNetVLAD's batches of 2 tuples of a query, 2 positives, 18 negatives and another negative, 20
+epochs, Adam 5e-5 x 0.9 every 5 epochs down to 1e-5, no weight decay, hard negatives mined from
+cached embeddings; LPD-Net's code (train_lpdnet.py) trains the same way on batches of one tuple
+with 14 negatives. `cpu` and `smoke` give both networks PointNetVLAD's tuples.
 """
 
 from __future__ import annotations
@@ -211,6 +212,9 @@ _QUADRUPLETS = QuadrupletSettings()
 _POINTNETVLAD = TrainSettings(epochs=20, batch_size=2 * _QUADRUPLETS.size, chunk=2 * _QUADRUPLETS.size,
                               schedule=Schedule("step", gamma=0.9, every=5, floor=1e-5), lr=5e-5,
                               weight_decay=0.0, augment=False, quadruplets=_QUADRUPLETS)
+_LPD_QUADRUPLETS = replace(_QUADRUPLETS, negatives=14)
+_LPDNET = replace(_POINTNETVLAD, batch_size=_LPD_QUADRUPLETS.size, chunk=_LPD_QUADRUPLETS.size,
+                  quadruplets=_LPD_QUADRUPLETS)
 
 
 def _point_nets(settings: TrainSettings, lpdnet_chunk: int | None = None
@@ -225,7 +229,7 @@ def _point_nets(settings: TrainSettings, lpdnet_chunk: int | None = None
 PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt, MinkLoc3Dv2 and PointNetVLAD code)",
                seed=42, methods=(("minkunext_vine", _SEED_VINE), ("minkunext", _MINKUNEXT),
                                  *_ABLATIONS, ("minkloc3dv2", _MINKLOC3DV2),
-                                 *_point_nets(_POINTNETVLAD)))
+                                 ("pointnetvlad", _POINTNETVLAD), ("lpdnet", _LPDNET)))
 
 # Calibrated on the default TEMPO-VINE twin's tempo_livox_zones (4,275 training scans) on the
 # 2-core machine: see the README's training section for the measured time and recall.
