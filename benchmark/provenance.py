@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import platform
 import subprocess
+import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -33,6 +34,13 @@ def git_state() -> dict:
         return {"commit": None, "dirty": None}
 
 
+def torch_threads() -> int | None:
+    """Torch's intra-op threads when torch is loaded (they set the order of float sums, so a model
+    trained with another count differs in its last bits and, through mined negatives, beyond)."""
+    torch = sys.modules.get("torch")
+    return torch.get_num_threads() if torch is not None else None
+
+
 def provenance(device: str, seed: int) -> dict:
     return {
         "vinebench": __version__,
@@ -43,6 +51,7 @@ def provenance(device: str, seed: int) -> dict:
         "open3d": _version("open3d"),
         "platform": platform.platform(),
         "device": device,
+        "torch_threads": torch_threads(),
         "seed": seed,
         "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

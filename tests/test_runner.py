@@ -79,6 +79,19 @@ def test_random_baseline_record_equals_a_naive_evaluation(zone_store, tmp_path):
     assert {"vinebench", "git", "python", "numpy", "torch", "open3d", "device", "seed", "date"} <= set(prov)
 
 
+def test_provenance_names_torch_threads_which_change_a_trained_model():
+    import torch
+
+    from vinebench.provenance import provenance
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        assert provenance("cpu", 0)["torch_threads"] == 1
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_same_run_twice_gives_the_same_numbers(zone_store, tmp_path):
     a = run(RunOptions(method="random", protocol="tempo_livox_zones", data=zone_store,
                        out=tmp_path / "a", quiet=True, cache=False)).record
