@@ -8,9 +8,10 @@
   without augmentation) falls clearly below the untrained network's.
 
 The slow tests train the cpu recipe on default twins, where Recall@1 rises clearly too (the README
-gives the numbers): MinkUNeXt-VINE on TEMPO-VINE, and PointNetVLAD on BLT, whose point networks
-learn too slowly for a smoke budget (about two points of Recall@1 on the tiny BLT twin); the recall
-is computed on the zone protocol's pairs among every fifth run, to keep the embedding short.
+gives the numbers): MinkUNeXt-VINE on TEMPO-VINE, and PointNetVLAD and LPD-Net on BLT: the point
+networks learn too slowly for a smoke budget (about two points of Recall@1 on the tiny BLT twin).
+The recall is computed on the zone protocol's pairs among every fifth run, to keep the embedding
+short.
 """
 
 from __future__ import annotations
@@ -133,6 +134,7 @@ def test_smoke_training_raises_recall_at_1_on_the_tiny_blt_twin(tiny_blt, tmp_pa
 @pytest.mark.parametrize("name, dataset, protocol_name", [
     ("minkunext_vine", "tempo-vine", "tempo_livox_zones"),
     ("pointnetvlad", "blt", "blt_zones"),
+    ("lpdnet", "blt", "blt_zones"),
 ])
 def test_cpu_training_raises_recall_at_1_on_a_default_twin(name, dataset, protocol_name,
                                                            tmp_path_factory):
