@@ -226,7 +226,8 @@ def _point_nets(settings: TrainSettings, lpdnet_chunk: int | None = None
     return (("pointnetvlad", settings), ("lpdnet", lpd))
 
 
-PAPER = Recipe("paper", "the published settings (seed, MinkUNeXt, MinkLoc3Dv2 and PointNetVLAD code)",
+PAPER = Recipe("paper",
+               "the published settings (seed, MinkUNeXt, MinkLoc3Dv2, PointNetVLAD and LPD-Net code)",
                seed=42, methods=(("minkunext_vine", _SEED_VINE), ("minkunext", _MINKUNEXT),
                                  *_ABLATIONS, ("minkloc3dv2", _MINKLOC3DV2),
                                  ("pointnetvlad", _POINTNETVLAD), ("lpdnet", _LPDNET)))
