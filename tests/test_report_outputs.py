@@ -7,7 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from report_records import sample_results
+from report_records import sample_results, save, zone_record
 from report_tools import need
 from vinebench.report.build import build_report
 
@@ -32,7 +32,8 @@ def test_every_part_is_written(sample_report):
     assert figures == sorted(
         ["curves-blt_zones", "curves-design", "curves-tempo_livox_run2", "curves-tempo_livox_zones",
          "latency", "heatmap-tempo_livox_months-paper", "heatmap-tempo_livox_packages-paper",
-         "heatmap-tempo_livox_months-minkunext_vine-3", "heatmap-tempo_livox_packages-minkunext_vine-4"])
+         "heatmap-tempo_livox_months-minkunext_vine-e9f7f459",
+         "heatmap-tempo_livox_packages-minkunext_vine-c0e57d79"])
     assert {p.stem for p in (sample_report / "figures").glob("*.pdf")} == set(figures)
     for name in ("leaderboard.md", "leaderboard.csv", "leaderboard.tex", "index.html", "report.md"):
         assert (sample_report / name).stat().st_size > 500
@@ -40,9 +41,20 @@ def test_every_part_is_written(sample_report):
     assert "](figures/heatmap-tempo_livox_months-paper.png)" in report
 
 
+def test_a_new_record_leaves_the_other_records_figure_names_alone(tmp_path):
+    results = sample_results(tmp_path / "results")
+    build_report([results], tmp_path / "before", only=["months"])
+    save(results, zone_record("fpfh", "blt_zones"))  # numbered before every seasonal record
+    build_report([results], tmp_path / "after", only=["months"])
+    before = sorted(p.name for p in (tmp_path / "before" / "figures").iterdir())
+    after = sorted(p.name for p in (tmp_path / "after" / "figures").iterdir())
+    assert "heatmap-tempo_livox_months-minkunext_vine-e9f7f459.png" in before
+    assert after == before
+
+
 @pytest.mark.parametrize("name, size", [
     ("heatmap-tempo_livox_months-paper", (1680, 870)),       # 5 x 5, the paper's row only
-    ("heatmap-tempo_livox_months-minkunext_vine-3", (1680, 1620)),  # ours above the paper's
+    ("heatmap-tempo_livox_months-minkunext_vine-e9f7f459", (1680, 1620)),  # ours above the paper's
     ("heatmap-tempo_livox_packages-paper", (1308, 684)),
     ("curves-tempo_livox_zones", (1125, 720)),
     ("latency", (1125, 720)),

@@ -125,7 +125,7 @@ def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
             if entry.spec in suite.methods and entry.protocol == paper_protocol:
                 rows.append(("paper", figs.season_matrices(None, labels, published)))
             title = f"{figs.describe(entry)} on {entry.protocol}"
-            group.append(Figure(f"heatmap-{entry.protocol}-{entry.spec}-{entry.key}", title,
+            group.append(Figure(f"heatmap-{entry.protocol}-{entry.spec}-{entry.slug}", title,
                                 figs.draw(figs.heatmap, title, rows, groups)))
     if "curves" in parts:
         group = out.setdefault("curves", [])

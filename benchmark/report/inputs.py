@@ -9,6 +9,7 @@ file it came from, so two records of the same cell are told apart, never merged.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,6 +76,11 @@ class Entry:
     @property
     def ref(self) -> str:
         return f"#{self.key}"
+
+    @property
+    def slug(self) -> str:
+        """A name for this record's files that stays the same when other records come or go."""
+        return hashlib.sha256(self.source.encode()).hexdigest()[:8]
 
     def notes(self) -> list[str]:
         """What a reader must know before comparing this record's numbers with the paper's."""
