@@ -263,14 +263,15 @@ def train_needed(method: Method, plan: TrainingPlan | None, store: DatasetStore,
 
 
 def training_doc(trained: Trained | None, splits) -> dict | None:
-    """A record's `training`: the recipe and plan, and every model with its cells and sha256."""
+    """A record's `training`: the recipe and plan, and every model with its cells, sha256 and
+    folder inside the model store (`<cache folder>/models` or `--models`), never a machine's path."""
     if trained is None:
         return None
     return {"recipe": trained.plan.recipe, "seed": trained.plan.seed,
             "plan": trained.plan.to_json(), "plan_hash": trained.plan.hash(),
             "models": [{"cells": [splits[i].label for i in m.splits],
                         "sha256": m.model.sha256, "key": m.model.key.digest,
-                        "split_hash": m.model.key.split_hash, "folder": str(m.model.folder),
+                        "split_hash": m.model.key.split_hash, "folder": m.model.key.folder,
                         "train_seconds": m.model.record.get("train_seconds")}
                        for m in trained.models]}
 

@@ -33,7 +33,8 @@ def test_a_run_trains_the_cells_model_once_and_records_it(tmp_path):
     assert training["recipe"] == "smoke" and training["plan"]["settings"]["epochs"] == 1
     (model,) = training["models"]
     assert model["cells"] == ["tempo_livox_zones"]
-    weights = tmp_path / "models" / model["folder"].split("/models/")[-1] / "model.pth"
+    assert model["folder"].startswith("minkloc3dv2/smoke-seed42-")  # inside the model store
+    weights = tmp_path / "models" / model["folder"] / "model.pth"
     assert file_hash(weights, 64) == model["sha256"]
     assert first.record["method"]["weights_hash"] == model["sha256"][:32]
     assert first.record["timings"]["train_s"] > 0
@@ -75,7 +76,7 @@ def test_each_training_set_of_a_protocol_gets_its_own_model(tmp_path):
                                   ("february", "march", "may", "june_last", "september")]
     # each split was scored with its own model: as a run given that model's weights scores it
     for i in (0, 3):
-        folder = tmp_path / "models" / models[i]["folder"].split("/models/")[-1]
+        folder = tmp_path / "models" / models[i]["folder"]
         given = run(options(data, tmp_path, lines, protocol="tempo_livox_months",
                             out=tmp_path / f"given{i}", weights=folder / "model.pth",
                             recipe="auto", epochs=None, batch_size=None))
