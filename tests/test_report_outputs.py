@@ -32,8 +32,8 @@ def test_every_part_is_written(sample_report):
     assert figures == sorted(
         ["curves-blt_zones", "curves-design", "curves-tempo_livox_run2", "curves-tempo_livox_zones",
          "latency", "heatmap-tempo_livox_months-paper", "heatmap-tempo_livox_packages-paper",
-         "heatmap-tempo_livox_months-minkunext_vine-e9f7f459",
-         "heatmap-tempo_livox_packages-minkunext_vine-c0e57d79"])
+         "heatmap-tempo_livox_months-minkunext_vine-0444f0d9",
+         "heatmap-tempo_livox_packages-minkunext_vine-11ff56db"])
     assert {p.stem for p in (sample_report / "figures").glob("*.pdf")} == set(figures)
     for name in ("leaderboard.md", "leaderboard.csv", "leaderboard.tex", "index.html", "report.md"):
         assert (sample_report / name).stat().st_size > 500
@@ -48,13 +48,13 @@ def test_a_new_record_leaves_the_other_records_figure_names_alone(tmp_path):
     build_report([results], tmp_path / "after", only=["months"])
     before = sorted(p.name for p in (tmp_path / "before" / "figures").iterdir())
     after = sorted(p.name for p in (tmp_path / "after" / "figures").iterdir())
-    assert "heatmap-tempo_livox_months-minkunext_vine-e9f7f459.png" in before
+    assert "heatmap-tempo_livox_months-minkunext_vine-0444f0d9.png" in before
     assert after == before
 
 
 @pytest.mark.parametrize("name, size", [
     ("heatmap-tempo_livox_months-paper", (1680, 870)),       # 5 x 5, the paper's row only
-    ("heatmap-tempo_livox_months-minkunext_vine-e9f7f459", (1680, 1620)),  # ours above the paper's
+    ("heatmap-tempo_livox_months-minkunext_vine-0444f0d9", (1680, 1620)),  # ours above the paper's
     ("heatmap-tempo_livox_packages-paper", (1308, 684)),
     ("curves-tempo_livox_zones", (1125, 720)),
     ("latency", (1125, 720)),

@@ -9,12 +9,12 @@ file it came from, so two records of the same cell are told apart, never merged.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from vinebench import results
+from vinebench.hashing import config_hash
 from vinebench.errors import RecordError
 
 # Record fields that name a learned method's training recipe, in the order they are looked up.
@@ -80,7 +80,7 @@ class Entry:
     @property
     def slug(self) -> str:
         """A name for this record's files that stays the same when other records come or go."""
-        return hashlib.sha256(self.source.encode()).hexdigest()[:8]
+        return config_hash(self.source, 8)
 
     def notes(self) -> list[str]:
         """What a reader must know before comparing this record's numbers with the paper's."""
