@@ -42,8 +42,8 @@ GRAPH_K = 20
 class TNet(nn.Module):
     """A T-Net: shared MLP 64-128-1024, max pool, FC 512-256, FC to a k x k matrix (starts at I).
 
-    Input (B, 1, N, 3) for the 3 x 3 input transform (the first layer a (1, 3) convolution, as in
-    the port), or (B, k, N, 1) for a k x k feature transform.
+    Input (B, N, k) points or features. The input T-Net's first layer is a (1, 3) convolution, as in
+    the port; every shared layer runs as a matrix product over channels-last points (`pointwise`).
     """
 
     def __init__(self, k: int = 3, use_bn: bool = True):
@@ -69,17 +69,32 @@ class TNet(nn.Module):
             self.bn5 = nn.BatchNorm1d(256)
 
     def _norm(self, name: str, x: torch.Tensor) -> torch.Tensor:
-        return getattr(self, name)(x) if self.use_bn else x
+        return channel_norm(getattr(self, name), x) if self.use_bn else x
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.relu(self._norm("bn1", self.conv1(x)))
-        x = F.relu(self._norm("bn2", self.conv2(x)))
-        x = F.relu(self._norm("bn3", self.conv3(x)))
-        x = x.amax(dim=(2, 3))
+        x = F.relu(self._norm("bn1", pointwise(self.conv1, x)))
+        x = F.relu(self._norm("bn2", pointwise(self.conv2, x)))
+        x = F.relu(self._norm("bn3", pointwise(self.conv3, x)))
+        x = x.amax(dim=1)
         x = F.relu(self._norm("bn4", self.fc1(x)))
         x = F.relu(self._norm("bn5", self.fc2(x)))
         eye = torch.eye(self.k, dtype=x.dtype, device=x.device).reshape(1, -1)
         return (self.fc3(x) + eye).view(-1, self.k, self.k)
+
+
+def pointwise(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
+    """A 1 x 1 convolution (C_in -> C_out), or a (1, C_in) one on a single channel, applied to
+    channels-last features (..., C_in) -> (..., C_out). It is the convolution over (B, C, N, ...)
+    computed as one matrix product, several times faster on CPU."""
+    return F.linear(x, conv.weight.flatten(1), conv.bias)
+
+
+def channel_norm(norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """BatchNorm `norm` (2-D or 1-D, with its running statistics and training mode) over every
+    position of channels-last features (..., C), as it normalises (B, C, ...) features."""
+    c = x.shape[-1]
+    flat = x.reshape(-1, c, 1, 1) if isinstance(norm, nn.BatchNorm2d) else x.reshape(-1, c)
+    return norm(flat).view(x.shape)
 
 
 class GatingContext(nn.Module):
@@ -147,27 +162,25 @@ class PointNetFeatures(nn.Module):
 
     def forward(self, xyz: torch.Tensor) -> torch.Tensor:
         """(B, N, 3) points -> (B, N, 1024) point features."""
-        x = xyz @ self.stn(xyz.unsqueeze(1))
-        x = F.relu(self.bn1(self.conv1(x.unsqueeze(1))))
-        x = F.relu(self.bn2(self.conv2(x)))                                      # (B, 64, N, 1)
-        x = transform_features(x, self.feature_trans(x))
-        x = F.relu(self.bn3(self.conv3(x)))
-        x = F.relu(self.bn4(self.conv4(x)))
-        x = self.bn5(self.conv5(x))
-        return x.squeeze(3).transpose(1, 2)
-
-
-def transform_features(x: torch.Tensor, transform: torch.Tensor) -> torch.Tensor:
-    """(B, C, N, 1) features times a (B, C, C) transform, per point."""
-    return (x.squeeze(3).transpose(1, 2) @ transform).transpose(1, 2).unsqueeze(3)
+        x = xyz @ self.stn(xyz)
+        x = F.relu(channel_norm(self.bn1, pointwise(self.conv1, x)))
+        x = F.relu(channel_norm(self.bn2, pointwise(self.conv2, x)))                # (B, N, 64)
+        x = x @ self.feature_trans(x)
+        x = F.relu(channel_norm(self.bn3, pointwise(self.conv3, x)))
+        x = F.relu(channel_norm(self.bn4, pointwise(self.conv4, x)))
+        return channel_norm(self.bn5, pointwise(self.conv5, x))
 
 
 def knn(points: torch.Tensor, k: int) -> torch.Tensor:
     """(B, N, k) indices of each point's k nearest points in (B, N, C), itself included.
 
-    Each row is ranked by |b|^2 - 2 a.b, the squared distance less the row's constant |a|^2, one
-    cloud at a time to bound memory at N^2 floats.
+    Points in 3-D on the CPU go to a KD-tree (scipy), which ranks exact float64 distances and is
+    several times faster there than ranking N^2 scores. Otherwise each row is ranked by
+    |b|^2 - 2 a.b, the squared distance less the row's constant |a|^2, one cloud at a time to bound
+    memory at N^2 floats. Which of several equidistant points is taken can differ between the two.
     """
+    if points.device.type == "cpu" and points.shape[2] <= 3:
+        return _kd_tree_knn(points, k)
     out = []
     for p in points:
         score = torch.addmm((p * p).sum(dim=1)[None, :], p, p.T, alpha=-2)
@@ -175,24 +188,34 @@ def knn(points: torch.Tensor, k: int) -> torch.Tensor:
     return torch.stack(out)
 
 
+def _kd_tree_knn(points: torch.Tensor, k: int) -> torch.Tensor:
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    clouds = points.detach().to(torch.float64).numpy()
+    workers = torch.get_num_threads()
+    index = [cKDTree(c).query(c, k=k, workers=workers)[1].reshape(len(c), k) for c in clouds]
+    return torch.from_numpy(np.stack(index).astype(np.int64))
+
+
 def gather_neighbours(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """(B, C, N, 1) features at (B, N, k) neighbour indices -> (B, C, N, k)."""
-    b, c, n, _ = x.shape
-    flat = index.reshape(b, 1, -1).expand(b, c, -1)
-    return torch.gather(x.reshape(b, c, n), 2, flat).view(b, c, n, index.shape[2])
+    """(B, N, C) features at (B, N, k) neighbour indices -> (B, N, k, C)."""
+    b, n, c = x.shape
+    flat = index.reshape(b, -1, 1).expand(b, -1, c)
+    return torch.gather(x, 1, flat).view(b, n, index.shape[2], c)
 
 
 def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
-    """A 1x1 convolution (2C -> C') of the edge features [f_i, f_j - f_i] of (B, C, N, 1) features
-    at (B, N, k) neighbour indices -> (B, C', N, k).
+    """A 1x1 convolution (2C -> C') of the edge features [f_i, f_j - f_i] of (B, N, C) features
+    at (B, N, k) neighbour indices -> (B, N, k, C').
 
     With W = [W_c, W_d], an edge gives (W_c - W_d) f_i + W_d f_j + b: both terms are computed per
     point and the second gathered, which spares the convolution over N x k edges.
     """
-    c = x.shape[1]
-    w = conv.weight
-    own = F.conv2d(x, w[:, :c] - w[:, c:], conv.bias)
-    return own + gather_neighbours(F.conv2d(x, w[:, c:]), near)
+    c = x.shape[2]
+    w = conv.weight.flatten(1)
+    own = F.linear(x, w[:, :c] - w[:, c:], conv.bias)
+    return own.unsqueeze(2) + gather_neighbours(F.linear(x, w[:, c:]), near)
 
 
 class LPDFeatures(nn.Module):
@@ -220,22 +243,22 @@ class LPDFeatures(nn.Module):
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """(B, N, 13): xyz, then the ten local features -> (B, N, 1024) point features."""
         xyz, local = points[..., :3], points[..., 3:]
-        x = torch.cat([xyz @ self.stn(xyz.unsqueeze(1)), local], dim=2)
-        x = F.relu(self.conv1(x.unsqueeze(1)))
-        x = F.relu(self.conv2(x))                                               # (B, 64, N, 1)
+        x = torch.cat([xyz @ self.stn(xyz), local], dim=2)
+        x = F.relu(pointwise(self.conv1, x))
+        x = F.relu(pointwise(self.conv2, x))                                    # (B, N, 64)
         # feature-space graph: neighbours in the transformed space, edges of the untransformed
-        near = knn(transform_features(x, self.feature_trans(x)).squeeze(3).transpose(1, 2), self.k)
-        x = F.relu(self.dg_bn1(edge_conv(x, near, self.dg_conv1)))
-        x = F.relu(self.dg_bn2(self.dg_conv2(x))).amax(dim=3, keepdim=True)
+        near = knn(x @ self.feature_trans(x), self.k)
+        x = F.relu(channel_norm(self.dg_bn1, edge_conv(x, near, self.dg_conv1)))  # (B, N, k, 64)
+        x = F.relu(channel_norm(self.dg_bn2, pointwise(self.dg_conv2, x))).amax(dim=2)
         # cartesian graph: neighbours in xyz (before the input transform), their features; the
         # first 1x1 convolution commutes with the gather.
-        x = gather_neighbours(self.sn_conv1(x), knn(xyz, self.k))
-        x = F.relu(self.sn_bn1(x))
-        x = F.relu(self.sn_bn2(self.sn_conv2(x))).amax(dim=3, keepdim=True)
-        x = F.relu(self.conv3(x))
-        x = F.relu(self.conv4(x))
-        x = F.relu(self.conv5(x))
-        return F.normalize(x.squeeze(3).transpose(1, 2), dim=2)
+        x = gather_neighbours(pointwise(self.sn_conv1, x), knn(xyz, self.k))
+        x = F.relu(channel_norm(self.sn_bn1, x))
+        x = F.relu(channel_norm(self.sn_bn2, pointwise(self.sn_conv2, x))).amax(dim=2)
+        x = F.relu(pointwise(self.conv3, x))
+        x = F.relu(pointwise(self.conv4, x))
+        x = F.relu(pointwise(self.conv5, x))
+        return F.normalize(x, dim=2)
 
 
 class VladNetwork(nn.Module):

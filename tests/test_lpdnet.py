@@ -187,12 +187,15 @@ def test_parameter_names_follow_pointnetvlad_and_the_original_layers(net):
 
 def test_the_edge_convolution_equals_the_convolution_of_explicit_edges():
     torch.manual_seed(1)
-    x = torch.randn(2, 8, 50, 1)
+    x = torch.randn(2, 50, 8)
     conv = torch.nn.Conv2d(16, 5, 1)
-    near = knn(x.squeeze(3).transpose(1, 2), 6)
-    centre = x.expand(-1, -1, -1, 6)
-    edges = torch.cat([centre, gather_neighbours(x, near) - centre], dim=1)
-    torch.testing.assert_close(edge_conv(x, near, conv), conv(edges), rtol=1e-5, atol=1e-6)
+    near = knn(x, 6)
+    centre = x.unsqueeze(2).expand(-1, -1, 6, -1)
+    explicit = torch.stack([x[b, near[b]] for b in range(2)])              # (B, N, k, C)
+    assert torch.equal(gather_neighbours(x, near), explicit)
+    edges = torch.cat([centre, explicit - centre], dim=3).permute(0, 3, 1, 2)  # (B, 2C, N, k)
+    torch.testing.assert_close(edge_conv(x, near, conv), conv(edges).permute(0, 2, 3, 1),
+                               rtol=1e-5, atol=1e-6)
     assert (near[:, :, 0] == torch.arange(50)).all()  # each point is its own nearest
 
 

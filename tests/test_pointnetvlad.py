@@ -72,8 +72,8 @@ def test_parameter_names_and_shapes_are_the_ports(net):
 def test_t_nets_start_at_the_identity():
     torch.manual_seed(2)
     with torch.inference_mode():
-        t3 = TNet(3, use_bn=True).eval()(torch.randn(2, 1, 50, 3))
-        t64 = TNet(64, use_bn=False)(torch.randn(2, 64, 50, 1))
+        t3 = TNet(3, use_bn=True).eval()(torch.randn(2, 50, 3))
+        t64 = TNet(64, use_bn=False)(torch.randn(2, 50, 64))
     torch.testing.assert_close(t3, torch.eye(3).expand(2, 3, 3))
     torch.testing.assert_close(t64, torch.eye(64).expand(2, 64, 64))
 
