@@ -41,6 +41,26 @@ def torch_threads() -> int | None:
     return torch.get_num_threads() if torch is not None else None
 
 
+def cpu() -> str:
+    """The processor: its model name and a digest of its instruction-set flags (Linux). numpy,
+    OpenBLAS and torch choose their float kernels by these, so float results, and a training above
+    all, can differ between two processors in their last bits and, through the training, beyond."""
+    from vinebench.hashing import config_hash
+
+    model, flags = platform.processor() or platform.machine(), []
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    found = {}
+    for line in lines:
+        key, _, value = line.partition(":")
+        found.setdefault(key.strip(), value.strip())
+    model = found.get("model name", model)
+    flags = sorted(found.get("flags", "").split())
+    return f"{model} (flags {config_hash(flags, 8)})" if flags else model
+
+
 def provenance(device: str, seed: int) -> dict:
     return {
         "vinebench": __version__,
@@ -50,6 +70,7 @@ def provenance(device: str, seed: int) -> dict:
         "torch": _version("torch"),
         "open3d": _version("open3d"),
         "platform": platform.platform(),
+        "cpu": cpu(),
         "device": device,
         "torch_threads": torch_threads(),
         "seed": seed,

@@ -2,6 +2,10 @@
 
 After an intended change to a protocol or to the twin, rewrite the pinned file with
 `python tests/test_protocol_stats.py` and commit it with the change.
+
+The twins are pinned by generator version and scan count, not by fingerprint: another processor
+builds the same clouds but GNSS positions that differ in their last bits, so another fingerprint
+(vinebench.regression.check); the splits do not depend on those bits.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ def protocol_stats(stores: dict) -> dict:
     from vinebench.protocols.catalogue import PROTOCOLS
     from vinebench.protocols.describe import describe
 
-    out = {"fingerprints": {name: store.fingerprint for name, store in sorted(stores.items())},
+    out = {"twins": {name: {"version": store.meta["source"]["version"], "scans": len(store.table)}
+                     for name, store in sorted(stores.items())},
            "protocols": {}}
     for protocol in PROTOCOLS:
         store = stores[protocol.dataset]
@@ -50,7 +55,7 @@ def test_catalogue_splits_of_the_tiny_twins_are_pinned(tiny_twins_cache, monkeyp
     monkeypatch.setenv("VINEBENCH_CACHE", str(tiny_twins_cache))
     stats = protocol_stats({dataset: default_store(dataset, "tiny", 0) for dataset in ("tempo-vine", "blt")})
     pinned = json.loads(PINNED.read_text())
-    assert stats["fingerprints"] == pinned["fingerprints"], "the tiny twins changed"
+    assert stats["twins"] == pinned["twins"], "the tiny twins changed"
     assert set(stats["protocols"]) == set(pinned["protocols"]), "the catalogue changed"
     for name, cells in pinned["protocols"].items():
         assert stats["protocols"][name] == cells, f"protocol {name} splits the tiny twin differently"

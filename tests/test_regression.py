@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from vinebench import results
+from vinebench.provenance import cpu
 from vinebench.regression import check
 from vinebench.regression.grid import GRID, GridCell
 from vinebench.regression.invariants import check_folder, record_problems
@@ -172,6 +173,39 @@ def test_baselines_of_another_twin_say_so_instead_of_listing_cells(zone_store, t
     assert message.endswith(f"refresh them with `vinebench check --update` and commit {root / 'regression'}")
     assert mini_check(zone_store, root, update=True).written == [baseline(root)]
     assert mini_check(zone_store, root).ok
+
+
+def test_a_fingerprint_from_another_processor_is_a_note_and_the_cells_are_compared(zone_store, tmp_path):
+    root = tmp_path / "results"
+    mini_check(zone_store, root, update=True)
+    edit(baseline(root), lambda d: (d["dataset"].__setitem__("fingerprint", "0123456789abcdef" * 2),
+                                    d["provenance"].__setitem__("cpu", "Another CPU (flags 00000000)")))
+    res = mini_check(zone_store, root)
+    assert res.ok and res.other_twin == [] and list(res.cells) == [CELL.name]
+    (note,) = res.notes
+    assert note.startswith("the baselines of tempo-vine were made on another processor (fingerprint "
+                           "0123456789ab on Another CPU (flags 00000000)); the tiny twin of the same "
+                           "generator version ")
+    # the same fingerprint change on this processor is another twin
+    edit(baseline(root), lambda d: d["provenance"].__setitem__("cpu", cpu()))
+    res = mini_check(zone_store, root)
+    assert not res.ok and res.notes == [] and res.cells == {}
+    assert "were made on another tiny twin (fingerprint 0123456789ab, generator version" in res.other_twin[0]
+
+
+def test_a_learned_cell_from_another_processor_is_held_to_the_cross_processor_tolerance():
+    cell = GridCell("minkloc3dv2", "blt_zones")
+    def rec(kind, processor, r1):
+        return {"method": {"kind": kind}, "provenance": {"cpu": processor}, "recall_at": [r1] * 25,
+                "recall_at_1pct": r1, "queries_evaluated": 20, "queries_skipped": 0}
+    assert check.tolerance(cell, rec("learned", "A", 10), rec("learned", "A", 10)) == cell.tolerance
+    for other in ("B", None):
+        assert check.tolerance(cell, rec("learned", other, 10), rec("learned", "A", 10)) == 15.0
+    assert check.tolerance(cell, rec("handcrafted", "B", 10), rec("handcrafted", "A", 10)) == cell.tolerance
+    assert check.compare(cell, rec("learned", "B", 10), rec("learned", "A", 25)) == []
+    (moved, *_) = check.compare(cell, rec("learned", "B", 10), rec("learned", "A", 25.5))
+    assert (moved.metric, moved.tolerance) == ("R@1", 15.0)
+    assert [m.metric for m in check.compare(cell, rec("learned", "A", 10), rec("learned", "A", 10.5))][0] == "R@1"
 
 
 def test_a_baseline_of_no_grid_cell_fails_and_update_removes_it(zone_store, tmp_path):

@@ -33,6 +33,8 @@ def main(args) -> int:
                  "queries": new["queries_evaluated"], "seconds": seconds}
                 for name, (old, new, seconds) in res.cells.items()]
         print(tabulate(rows, headers="keys", floatfmt=".2f", missingval="-"))
+    for line in res.notes:
+        print(f"vinebench check: note: {line}")
     for line in res.other_twin + res.unmatched:
         print(f"vinebench check: {line}", file=sys.stderr)
     if res.moved:

@@ -5,8 +5,18 @@ cell training anew with the smoke recipe into a temporary model store and every 
 anew (no descriptor cache), with one torch thread. Each cell is compared with its baseline record
 in results/regression on Recall@1/5/10/25 and Recall@1% (within the cell's tolerance) and on its
 query counts (exactly). Before anything runs, the baselines' twins are compared with the twins
-this vinebench builds: baselines made on another twin (another fingerprint or generator version)
-are one message saying so and how to refresh them, not a table of every cell.
+this vinebench builds: baselines made on another twin (another generator version, or another
+fingerprint on the same processor) are one message saying so and how to refresh them, not a table
+of every cell.
+
+Float results depend on the processor (`vinebench.provenance.cpu`): numpy, OpenBLAS and torch pick
+their kernels by its instruction set. On another processor a tiny twin of the same generator version
+can differ from the baselines' in the last bits of its GNSS positions (its fingerprint differs, its
+splits do not), which is a note, not a failure; and a learned cell's smoke training
+amplifies last-bit differences, so a learned cell whose baseline ran on another processor is held to
+CROSS_CPU_TOLERANCE instead of its own. Measured: on the tiny twins every non-learned cell gives the
+same numbers on an Intel Xeon and an AMD EPYC, while MinkLoc3Dv2 on blt_zones gave Recall@1 11.38
+and 7.11, and MinkUNeXt and MinkUNeXt-VINE on tempo_livox_run2 moved by one of their 20 queries.
 
 `update=True` writes the baseline of every cell whose numbers or inputs differ from its baseline
 (and of every cell without one), leaves the others as they are, so that the diff shows what
@@ -37,6 +47,7 @@ COUNTS = ("queries_evaluated", "queries_skipped")
 # What a baseline is made from, beside the twin: a difference means the cell must be rewritten.
 INPUTS = (("method", "config_hash"), ("method", "weights_hash"), ("protocol", "hash"))
 UPDATE = "vinebench check --update"
+CROSS_CPU_TOLERANCE = 15.0  # recall points: three of the 20 queries of the smallest learned cells
 
 
 @dataclass(frozen=True)
@@ -56,6 +67,7 @@ class Moved:
 class CheckResult:
     problems: list[Problem] = field(default_factory=list)  # invariants of the records
     other_twin: list[str] = field(default_factory=list)    # baselines made on another twin
+    notes: list[str] = field(default_factory=list)         # what a reader should know, no failure
     unmatched: list[str] = field(default_factory=list)     # cells without a baseline, or the reverse
     moved: list[Moved] = field(default_factory=list)
     written: list[Path] = field(default_factory=list)
@@ -90,7 +102,7 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
     kept, unreadable = _baselines(baselines)
     twins = {ds: _twin(ds, (data or {}).get(ds)) for ds in sorted(set(datasets.values()))}
     if not update:
-        out.other_twin = _other_twins(kept, twins, baselines)
+        out.other_twin, out.notes = _other_twins(kept, twins, baselines)
         if not kept:
             out.unmatched = [f"no baselines in {baselines}: make them with `{UPDATE}`"]
         elif not out.other_twin:  # on another twin every cell differs: its message says it all
@@ -124,13 +136,22 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
     return out
 
 
+def tolerance(cell: GridCell, old: dict, new: dict) -> float:
+    """The cell's tolerance; for a learned cell whose baseline ran on another processor (or on one
+    not recorded), at least CROSS_CPU_TOLERANCE (see the module doc)."""
+    if new["method"].get("kind") == "learned" and (_cpu_of(old) is None or _cpu_of(old) != _cpu_of(new)):
+        return max(cell.tolerance, CROSS_CPU_TOLERANCE)
+    return cell.tolerance
+
+
 def compare(cell: GridCell, old: dict, new: dict) -> list[Moved]:
-    """The metrics of `new` that moved from `old` by more than the cell's tolerance."""
+    """The metrics of `new` that moved from `old` by more than the tolerance (`tolerance`)."""
     moved = []
+    allowed = tolerance(cell, old, new)
     for name, get in METRICS:
         a, b = get(old), get(new)
-        if (a is None) != (b is None) or (a is not None and abs(b - a) > cell.tolerance + 1e-9):
-            moved.append(Moved(cell.name, name, a, b, cell.tolerance))
+        if (a is None) != (b is None) or (a is not None and abs(b - a) > allowed + 1e-9):
+            moved.append(Moved(cell.name, name, a, b, allowed))
     for key in COUNTS:
         if old[key] != new[key]:
             moved.append(Moved(cell.name, key.replace("_", " "), old[key], new[key], 0))
@@ -142,7 +163,8 @@ def _differs(old: dict, new: dict) -> bool:
     same_numbers = all(get(old) == get(new) for _, get in METRICS) and all(
         old[k] == new[k] for k in COUNTS)
     same_inputs = all(old[s].get(k) == new[s].get(k) for s, k in INPUTS)
-    return not (same_numbers and same_inputs and _twin_of(old) == _twin_of(new))
+    return not (same_numbers and same_inputs and _twin_of(old) == _twin_of(new)
+                and _cpu_of(old) == _cpu_of(new))
 
 
 def _baselines(folder: Path) -> tuple[dict[Path, dict], list[Path]]:
@@ -169,20 +191,38 @@ def _twin_of(record: dict) -> tuple[str, object]:
     return ds["fingerprint"], (ds.get("source") or {}).get("version")
 
 
-def _other_twins(kept: dict[Path, dict], twins: dict[str, tuple], baselines: Path) -> list[str]:
-    """One message per dataset whose baselines were made on another twin than today's."""
-    out = []
+def _cpu_of(record: dict) -> str | None:
+    return (record.get("provenance") or {}).get("cpu")
+
+
+def _other_twins(kept: dict[Path, dict], twins: dict[str, tuple], baselines: Path
+                 ) -> tuple[list[str], list[str]]:
+    """Per dataset whose baselines were made on another twin than today's: one failure message
+    (another generator version, or another fingerprint on this processor) or one note (another
+    fingerprint from another processor, see the module doc)."""
+    from vinebench.provenance import cpu
+
+    here = cpu()
+    failures, notes = [], []
     for dataset, (_, fingerprint, version) in twins.items():
-        theirs = sorted({_twin_of(r) for r in kept.values() if r["dataset"]["name"] == dataset},
-                        key=str)
-        others = [t for t in theirs if t != (fingerprint, version)]
-        if others:
-            was = "; ".join(f"fingerprint {f[:12]}, generator version {v}" for f, v in others)
-            out.append(f"the baselines of {dataset} in {baselines} were made on another {PRESET} "
-                       f"twin ({was}) than this vinebench builds (fingerprint {fingerprint[:12]}, "
-                       f"generator version {version}): refresh them with `{UPDATE}` and commit "
-                       f"{baselines}")
-    return out
+        theirs = {(*_twin_of(r), _cpu_of(r)) for r in kept.values() if r["dataset"]["name"] == dataset}
+        others = sorted({t for t in theirs if t[:2] != (fingerprint, version)}, key=str)
+        foreign = [t for t in others if t[1] == version and t[2] != here]
+        refused = [t for t in others if t not in foreign]
+        if refused:
+            was = "; ".join(f"fingerprint {f[:12]}, generator version {v}" for f, v, _ in refused)
+            failures.append(f"the baselines of {dataset} in {baselines} were made on another {PRESET} "
+                            f"twin ({was}) than this vinebench builds (fingerprint {fingerprint[:12]}, "
+                            f"generator version {version}): refresh them with `{UPDATE}` and commit "
+                            f"{baselines}")
+        elif foreign:
+            was = "; ".join(f"fingerprint {f[:12]} on {c or 'a processor not recorded'}"
+                            for f, _, c in foreign)
+            notes.append(f"the baselines of {dataset} were made on another processor ({was}); the "
+                         f"{PRESET} twin of the same generator version {version} built here on {here} "
+                         f"has fingerprint {fingerprint[:12]}: the cells are compared on it, learned "
+                         f"ones within {CROSS_CPU_TOLERANCE:g} recall points")
+    return failures, notes
 
 
 def _run_grid(grid: Sequence[GridCell], twins: dict[str, tuple], datasets: dict[str, str],
