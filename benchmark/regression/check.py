@@ -12,8 +12,8 @@ of every cell.
 Float results depend on the processor (`vinebench.provenance.cpu`): numpy, OpenBLAS and torch pick
 their kernels by its instruction set. On another processor a tiny twin of the same generator version
 can differ from the baselines' in the last bits of its GNSS positions (its fingerprint differs, its
-splits do not), which is a note, not a failure; and a learned cell's smoke training
-amplifies last-bit differences, so a learned cell whose baseline ran on another processor is held to
+splits do not), which is a note, not a failure; and a learned cell's smoke training amplifies
+last-bit differences, so a learned cell whose baseline ran on another processor is held to
 CROSS_CPU_TOLERANCE instead of its own. Measured: on the tiny twins every non-learned cell gives the
 same numbers on an Intel Xeon and an AMD EPYC, while MinkLoc3Dv2 on blt_zones gave Recall@1 11.38
 and 7.11, and MinkUNeXt and MinkUNeXt-VINE on tempo_livox_run2 moved by one of their 20 queries.
@@ -210,7 +210,8 @@ def _other_twins(kept: dict[Path, dict], twins: dict[str, tuple], baselines: Pat
         foreign = [t for t in others if t[1] == version and t[2] != here]
         refused = [t for t in others if t not in foreign]
         if refused:
-            was = "; ".join(f"fingerprint {f[:12]}, generator version {v}" for f, v, _ in refused)
+            was = "; ".join(f"fingerprint {f[:12]}, generator version {v}"
+                            for f, v in sorted({t[:2] for t in refused}, key=str))
             failures.append(f"the baselines of {dataset} in {baselines} were made on another {PRESET} "
                             f"twin ({was}) than this vinebench builds (fingerprint {fingerprint[:12]}, "
                             f"generator version {version}): refresh them with `{UPDATE}` and commit "
