@@ -47,16 +47,15 @@ def cpu() -> str:
     all, can differ between two processors in their last bits and, through the training, beyond."""
     from vinebench.hashing import config_hash
 
-    model, flags = platform.processor() or platform.machine(), []
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
         lines = []
-    found = {}
+    found: dict[str, str] = {}
     for line in lines:
         key, _, value = line.partition(":")
         found.setdefault(key.strip(), value.strip())
-    model = found.get("model name", model)
+    model = found.get("model name") or platform.processor() or platform.machine()
     flags = sorted(found.get("flags", "").split())
     return f"{model} (flags {config_hash(flags, 8)})" if flags else model
 
