@@ -10,21 +10,15 @@ import sys
 import warnings
 from collections.abc import Callable
 
-from vinebench import __version__
+from vinebench import __version__, interrupts
 from vinebench.errors import VinebenchError, file_system_error
+from vinebench.interrupts import Terminated
 
 # Exit codes: 0 done; 1 done, but some cells failed (suite run); 2 an error, nothing written;
 # 3 done, but some inputs were skipped (`data ingest --keep-going`); 130 / 143 interrupted by
 # Ctrl-C / SIGTERM, nothing half-written kept.
 EXIT_ERROR = 2
 EXIT_SKIPPED = 3
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled as Ctrl-C is: every clean-up on the way out runs."""
-
-
-_terminated = False  # set by SIGTERM: whatever exception it turns into on the way out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,14 +31,6 @@ def build_parser() -> argparse.ArgumentParser:
     for name in MODULES:
         importlib.import_module(name).register(sub)
     return parser
-
-
-def _terminate(signum, frame) -> None:
-    global _terminated
-    if _terminated:  # a repeated SIGTERM must not cut short the clean-up of the first
-        return
-    _terminated = True
-    raise Terminated()
 
 
 def _quiet_library_warnings() -> None:
@@ -64,9 +50,8 @@ def main(argv: list[str] | None = None) -> int:
 def run_command(func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
     """func(args) and its exit code, with SIGTERM handled as Ctrl-C is. A SIGTERM that lands
     while the handler is being put back (after func returned or failed) still ends in 143."""
-    global _terminated
-    _terminated = False
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    interrupts.reset()
+    previous = signal.signal(signal.SIGTERM, interrupts.on_sigterm)
     try:
         try:
             return int(func(args) or 0)
@@ -80,7 +65,7 @@ def run_command(func: Callable[[argparse.Namespace], int | None], args: argparse
 
 def _report(exc: BaseException) -> int:
     """One line on stderr for what ended the command, and its exit code."""
-    if _terminated:  # a signal inside a library's import may reach here as another exception
+    if interrupts.terminated():  # a signal inside a library's import may reach here as another exception
         print("vinebench: terminated; nothing half-written was kept", file=sys.stderr)
         return 128 + signal.SIGTERM
     if isinstance(exc, KeyboardInterrupt):

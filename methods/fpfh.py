@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from vinebench.interrupts import import_whole
 from vinebench.methods.base import MethodEntry, MethodMeta, Progress, embed_each
 
 DIM = 33
@@ -36,8 +37,7 @@ class FPFH:
         self.config = dict(config)
 
     def describe(self, cloud: np.ndarray) -> np.ndarray:
-        import open3d as o3d
-
+        o3d = import_whole("open3d")
         c = self.config
         out = np.zeros(DIM, dtype=np.float32)
         xyz = np.asarray(cloud)[:, :3].astype(np.float64)
@@ -60,8 +60,7 @@ class FPFH:
         return out
 
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
-        import open3d as o3d
-
+        o3d = import_whole("open3d")
         # Open3D's thread limit (TBB; OMP_NUM_THREADS is ignored) is process-wide: set it for this call.
         set_threads = getattr(o3d.utility, "set_max_threads", None)
         get_threads = getattr(o3d.utility, "get_max_threads", None)

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vinebench.interrupts import import_whole
+
 Mesh = tuple[np.ndarray, np.ndarray]
 
 
@@ -239,8 +241,7 @@ class Scene:
     """Meshes in an Open3D RaycastingScene, one geometry per material."""
 
     def __init__(self, meshes: MeshSet, seed: int = 0, nthreads: int = 0):
-        import open3d as o3d
-
+        o3d = import_whole("open3d")
         self._o3d = o3d
         self.nthreads = int(nthreads)
         self.scene = o3d.t.geometry.RaycastingScene()
