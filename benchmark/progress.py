@@ -2,8 +2,23 @@
 
 from __future__ import annotations
 
+import sys
 from contextlib import contextmanager
 from collections.abc import Callable, Iterator
+
+# Seconds between redraws: a terminal's bar moves smoothly; a log file (stderr redirected) gets a
+# line every half minute instead of ten a second over a run of hours.
+REDRAW_TERMINAL = 0.1
+REDRAW_LOG = 30.0
+
+
+def terminal_bar(total: int | None, desc: str, unit: str, quiet: bool = False):
+    """A tqdm bar on stderr, disabled when quiet, redrawn less often when stderr is not a terminal."""
+    from tqdm import tqdm
+
+    redraw = REDRAW_TERMINAL if sys.stderr.isatty() else REDRAW_LOG
+    return tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True, file=sys.stderr,
+                mininterval=redraw, maxinterval=max(redraw, 10.0), disable=quiet)
 
 
 @contextmanager
@@ -13,7 +28,5 @@ def progress_bar(total: int, desc: str, quiet: bool = False, unit: str = "scan"
     if quiet:
         yield lambda n=1: None
         return
-    from tqdm import tqdm
-
-    with tqdm(total=total, desc=desc, unit=unit, leave=False, dynamic_ncols=True) as bar:
+    with terminal_bar(total, desc, unit) as bar:
         yield bar.update

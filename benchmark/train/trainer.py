@@ -20,6 +20,7 @@ import torch
 from vinebench.data.store import DatasetStore
 from vinebench.hashing import config_hash
 from vinebench.provenance import provenance
+from vinebench.progress import terminal_bar
 from vinebench.train import checkpoint as ckpt
 from vinebench.train.augment import batch_augmentations
 from vinebench.train.distributed import Group
@@ -109,10 +110,7 @@ class _Run:
             self._restore(state)
             self.say(f"resuming {self.plan.method} at epoch {self.sampler.epoch + 1}/"
                      f"{self.settings.epochs} from {self.models.checkpoint(self.key)}")
-        from tqdm import tqdm
-
-        with tqdm(desc=f"training {self.plan.method}", unit="batch", disable=self.quiet,
-                  dynamic_ncols=True, leave=False) as bar:
+        with terminal_bar(None, f"training {self.plan.method}", "batch", self.quiet) as bar:
             while self.sampler.epoch < self.settings.epochs:
                 self._epoch(bar)
                 if self.group.main:
