@@ -12,7 +12,6 @@ from collections.abc import Callable
 
 from vinebench import __version__, interrupts
 from vinebench.errors import VinebenchError, file_system_error
-from vinebench.interrupts import Terminated
 
 # Exit codes: 0 done; 1 done, but some cells failed (suite run); 2 an error, nothing written;
 # 3 done, but some inputs were skipped (`data ingest --keep-going`); 130 / 143 interrupted by
@@ -59,7 +58,7 @@ def run_command(func: Callable[[argparse.Namespace], int | None], args: argparse
             return _report(exc)
         finally:
             signal.signal(signal.SIGTERM, previous)
-    except Terminated as exc:
+    except interrupts.Terminated as exc:
         return _report(exc)
 
 

@@ -24,9 +24,6 @@ def terminal_bar(total: int | None, desc: str, unit: str, quiet: bool = False):
 @contextmanager
 def progress_bar(total: int, desc: str, quiet: bool = False, unit: str = "scan"
                  ) -> Iterator[Callable[[int], None]]:
-    """A callable `advance(n)` backed by a tqdm bar (or by nothing when quiet)."""
-    if quiet:
-        yield lambda n=1: None
-        return
-    with terminal_bar(total, desc, unit) as bar:
+    """A callable `advance(n)` backed by a tqdm bar (which draws nothing when quiet)."""
+    with terminal_bar(total, desc, unit, quiet) as bar:
         yield bar.update

@@ -139,7 +139,8 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
 def tolerance(cell: GridCell, old: dict, new: dict) -> float:
     """The cell's tolerance; for a learned cell whose baseline ran on another processor (or on one
     not recorded), at least CROSS_CPU_TOLERANCE (see the module doc)."""
-    if new["method"].get("kind") == "learned" and (_cpu_of(old) is None or _cpu_of(old) != _cpu_of(new)):
+    theirs = _cpu_of(old)
+    if new["method"].get("kind") == "learned" and (theirs is None or theirs != _cpu_of(new)):
         return max(cell.tolerance, CROSS_CPU_TOLERANCE)
     return cell.tolerance
 
