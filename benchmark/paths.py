@@ -1,4 +1,5 @@
-"""Where vinebench keeps what it can rebuild: the default data sets and the descriptor cache."""
+"""Where vinebench keeps what it can rebuild (the default data sets, the descriptor cache, the
+models), and how records name a folder without the machine's paths."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import os
 from pathlib import Path
 
 CACHE_ENV = "VINEBENCH_CACHE"
+CACHE_MARK = "<cache>"  # what a record writes for the cache folder (see portable_name)
 
 
 def cache_dir() -> Path:
@@ -22,3 +24,14 @@ def writable_cache_dir() -> Path:
 
     return check_writable(cache_dir(), "the cache folder",
                           f"set {CACHE_ENV} to a folder you can write to")
+
+
+def portable_name(folder: Path | str) -> str:
+    """How a record names a folder without this machine's paths: `<cache>/` and the path inside
+    the cache folder for a folder under it, else the folder's own name."""
+    folder = Path(folder).absolute()
+    try:
+        inside = folder.resolve().relative_to(cache_dir().absolute().resolve())
+    except ValueError:
+        return folder.name
+    return f"{CACHE_MARK}/{inside.as_posix()}" if inside.parts else CACHE_MARK

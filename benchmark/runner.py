@@ -6,7 +6,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -23,7 +23,7 @@ from vinebench.eval.ranking import rank
 from vinebench.hashing import code_hash, config_hash
 from vinebench.methods.base import (SIMILARITIES, DescriptorsByScan, Learned, Method, MethodEntry,
                                     Reranking, Trainable, device_of)
-from vinebench.paths import writable_cache_dir
+from vinebench.paths import portable_name, writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.protocols.base import Protocol
 from vinebench.provenance import provenance
@@ -289,10 +289,36 @@ def record_inputs(cell: Cell, method: Method, store: DatasetStore,
                 **({"descriptors": method.source} if isinstance(method, DescriptorsByScan) else {})},
         protocol={"name": cell.protocol.name, "kind": cell.protocol.kind,
                   "hash": cell.protocol.hash(), "config": cell.protocol.config()},
-        dataset={"name": store.dataset, "fingerprint": store.fingerprint,
-                 "synthetic": store.synthetic, "store": str(store.root),
-                 "source": store.meta.get("source", {})},
-        code_hash=code_hash(method))
+        dataset=dataset_doc(store), code_hash=code_hash(method))
+
+
+def dataset_doc(store: DatasetStore) -> dict:
+    """A record's `dataset`: what identifies the store (its fingerprint), with no path of this
+    machine: `store` is `<cache>/...` for a store under the cache folder, else the store folder's
+    name, and each ingested run's `inputs` keep their file or folder names only."""
+    return {"name": store.dataset, "fingerprint": store.fingerprint, "synthetic": store.synthetic,
+            "store": portable_name(store.root),
+            "source": without_input_paths(store.meta.get("source", {}))}
+
+
+def without_input_paths(source: dict) -> dict:
+    """A store's `source` with the `inputs` of each ingested run (the bags it was read from, by
+    their paths on the machine that ingested them) cut to their names; a twin's ingest is under
+    `ingest`."""
+    def runs_named(doc: dict) -> dict:
+        runs = doc.get("runs")
+        if not isinstance(runs, dict):
+            return doc
+        return {**doc, "runs": {key: {**run, "inputs": [PurePath(str(p)).name for p in run["inputs"]]}
+                                if isinstance(run, dict) and isinstance(run.get("inputs"), list)
+                                else run for key, run in runs.items()}}
+
+    if not isinstance(source, dict):
+        return source
+    out = runs_named(source)
+    if isinstance(out.get("ingest"), dict):
+        out = {**out, "ingest": runs_named(out["ingest"])}
+    return out
 
 
 def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
