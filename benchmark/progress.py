@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 from contextlib import contextmanager
 from collections.abc import Callable, Iterator
 
@@ -24,6 +25,23 @@ def terminal_bar(total: int | None, desc: str, unit: str, quiet: bool = False):
 @contextmanager
 def progress_bar(total: int, desc: str, quiet: bool = False, unit: str = "scan"
                  ) -> Iterator[Callable[[int], None]]:
-    """A callable `advance(n)` backed by a tqdm bar (which draws nothing when quiet)."""
+    """A callable `advance(n)` backed by a tqdm bar (which draws nothing when quiet). Into a log
+    the bar is also redrawn every REDRAW_LOG seconds while nothing advances, so a step of many
+    minutes still shows its elapsed time."""
     with terminal_bar(total, desc, unit, quiet) as bar:
-        yield bar.update
+        if quiet or sys.stderr.isatty():
+            yield bar.update
+            return
+        stop = threading.Event()
+
+        def beat() -> None:
+            while not stop.wait(REDRAW_LOG):
+                bar.refresh()
+
+        beater = threading.Thread(target=beat, name="progress-heartbeat", daemon=True)
+        beater.start()
+        try:
+            yield bar.update
+        finally:
+            stop.set()
+            beater.join()

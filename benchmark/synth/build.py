@@ -264,11 +264,11 @@ def default_store(dataset: str, preset: Preset | str = "default", seed: int = 0,
         try:
             import sys
 
-            quiet = not sys.stderr.isatty()
-            if not quiet:
-                print(f"vinebench: building the synthetic {dataset} twin (preset {p.name}, seed "
-                      f"{seed}) into {target}; this happens once", file=sys.stderr)
-            build(dataset, tmp, p, seed, quiet=quiet, keep_bags=False)
+            # Said on stderr whether it is a terminal or a log (nohup, a batch job, CI), where the
+            # progress bar then writes a line every half minute.
+            print(f"vinebench: building the synthetic {dataset} twin (preset {p.name}, seed "
+                  f"{seed}) into {target}; this happens once", file=sys.stderr, flush=True)
+            build(dataset, tmp, p, seed, keep_bags=False)
             (tmp / "synth.json").replace(tmp / "store" / "synth.json")
             os.replace(tmp / "store", target)
         finally:
