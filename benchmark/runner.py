@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 from collections.abc import Callable
@@ -65,6 +66,7 @@ class RunOptions:
     batch_size: int | None = None
     train_seed: int | None = None    # None: the recipe's seed
     models: Path | None = None       # the model store (default: <cache folder>/models)
+    train_missing: bool = True       # False (--models DIR): a model must be in `models` already
     say: Callable[[str], None] = print  # where the run says that it trains, and which model it uses
 
 
@@ -108,7 +110,7 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
     table = cell.protocol.select(store.table)
     splits = cell.protocol.splits(table)
     t0 = time.perf_counter()
-    trained = train_needed(method, plan, store, table, splits, opts)
+    trained = train_needed(method, plan, store, table, splits, opts, cell.protocol.name)
     train_s = time.perf_counter() - t0
     inputs = record_inputs(cell, method, store, trained)
     if existing is not None:
@@ -199,6 +201,7 @@ def resolve(opts: RunOptions) -> Cell:
             raise VinebenchError(f"method {name!r} is {entry.meta.kind} and takes no --weights")
         check_checkpoint_file(opts.weights)
     _check_training_options(entry, opts)
+    check_models_folder(opts)
     check_writable(opts.out, "--out")
     if opts.cache:
         writable_cache_dir()
@@ -213,15 +216,26 @@ def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
 
 def _check_training_options(entry: MethodEntry, opts: RunOptions) -> None:
     given = [flag for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
-                                      ("--epochs", opts.epochs), ("--batch-size", opts.batch_size))
+                                      ("--epochs", opts.epochs), ("--batch-size", opts.batch_size),
+                                      ("--models", None if opts.train_missing else opts.models))
              if value is not None]
     if given and not entry.meta.learned:
         raise VinebenchError(f"{given[0]} is for learned methods; method {entry.meta.name!r} is "
                              f"{entry.meta.kind} and trains nothing: leave {given[0]} out")
     if given and opts.weights is not None:
-        raise VinebenchError(f"{given[0]} trains a model, but --weights gives one: leave out "
+        does = "finds a trained model" if given[0] == "--models" else "trains a model"
+        raise VinebenchError(f"{given[0]} {does}, but --weights gives one: leave out "
                              f"{given[0]} or --weights")
-    for flag, value in (("--epochs", opts.epochs), ("--batch-size", opts.batch_size)):
+    check_training_values(opts.recipe, opts.epochs, opts.batch_size)
+
+
+def check_training_values(recipe: str = "auto", epochs: int | None = None,
+                          batch_size: int | None = None) -> None:
+    """A known recipe name and positive counts: what every command that trains checks first."""
+    from vinebench.train.recipes import recipe as get_recipe
+
+    get_recipe(recipe)
+    for flag, value in (("--epochs", epochs), ("--batch-size", batch_size)):
         if value is not None and value < 1:
             raise VinebenchError(f"{flag} {value}: give a positive number")
 
@@ -250,16 +264,50 @@ def training_plan(cell: Cell, method: Method, opts: RunOptions) -> TrainingPlan 
 
 
 def train_needed(method: Method, plan: TrainingPlan | None, store: DatasetStore, table, splits,
-                 opts: RunOptions) -> Trained | None:
-    """The model of each of the splits' training sets, found in the model store or trained."""
+                 opts: RunOptions, protocol: str | None = None) -> Trained | None:
+    """The model of each of the splits' training sets, found in the model store or trained
+    (unless opts.train_missing is False: then a missing model is an error)."""
     if plan is None:
         return None
     from vinebench.train.cells import models_for_splits
     from vinebench.train.modelstore import ModelStore
 
-    return Trained(plan, models_for_splits(method, store, table, splits, plan,
-                                           models=ModelStore(opts.models), quiet=opts.quiet,
-                                           say=opts.say))
+    return Trained(plan, models_for_splits(
+        method, store, table, splits, plan, models=ModelStore(opts.models), quiet=opts.quiet,
+        say=opts.say, protocol=protocol,
+        train_command=None if opts.train_missing else train_command(opts)))
+
+
+def train_command(opts: RunOptions) -> str:
+    """The `vinebench train` that makes the models a run with these options uses."""
+    words = ["vinebench", "train", "--method", opts.method, "--protocol", opts.protocol]
+    if opts.data is not None:
+        words += ["--data", str(opts.data)]
+    elif opts.preset.name != PRESETS["default"].name:
+        words += ["--preset", opts.preset.name]
+    for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
+                        ("--epochs", opts.epochs), ("--batch-size", opts.batch_size),
+                        ("--seed", opts.train_seed), ("--device", opts.device),
+                        ("--models", opts.models)):
+        if value is not None:
+            words += [flag, str(value)]
+    return shlex.join(words)
+
+
+def check_models_folder(opts: RunOptions) -> None:
+    """--models DIR without training: DIR must hold a complete model of the method, checked
+    before any data is opened (a twin can take minutes to build)."""
+    if opts.train_missing or opts.models is None:
+        return
+    from vinebench.train.modelstore import MissingModelError, ModelStore
+
+    folder = Path(opts.models)
+    if not folder.is_dir():
+        raise MissingModelError(f"--models {folder}: no such folder; train a model into it with "
+                             f"`{train_command(opts)}`")
+    if not ModelStore(folder).kept(opts.method):
+        raise MissingModelError(f"--models {folder} holds no complete {opts.method} model; train one "
+                             f"with `{train_command(opts)}`")
 
 
 def training_doc(trained: Trained | None, splits) -> dict | None:

@@ -98,9 +98,11 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
     methods' cells, which train their models first when the model store has none (each distinct
     model once)."""
     from vinebench.runner import RunOptions, UntrainableError, run
+    from vinebench.train.modelstore import MissingModelError
 
     suite = get_suite(name)
     check_writable(out, "--out")
+    check_suite_training(training or {})
     stores = stores_by_dataset(data)
     datasets = {proto: protocol(proto).dataset for proto in suite.protocols}
     cells = suite_cells(name, data, shard, preset)
@@ -121,10 +123,27 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
                                                 record=res.record, path=res.path))
             except UntrainableError as exc:
                 outcomes.append(CellOutcome(spec, proto, "missing", str(exc).split(":")[0]))
+            except MissingModelError as exc:
+                outcomes.append(CellOutcome(spec, proto, "missing", str(exc)))
             except VinebenchError as exc:
                 outcomes.append(CellOutcome(spec, proto, "failed", str(exc)))
             advance(1)
     return outcomes
+
+
+def check_suite_training(training: dict) -> None:
+    """The training options of a suite, checked before its first cell: a cell that trains may
+    come after others have run for minutes."""
+    from vinebench.runner import check_training_values
+    from vinebench.train.modelstore import MissingModelError
+
+    check_training_values(training.get("recipe", "auto"), training.get("epochs"),
+                          training.get("batch_size"))
+    models = training.get("models")
+    if models is not None and not training.get("train_missing", True) and not Path(models).is_dir():
+        raise MissingModelError(f"--models {models}: no such folder; `vinebench train --method M "
+                                f"--protocol P --models {models}` trains the models a suite's "
+                                "learned cells use into it")
 
 
 @dataclass

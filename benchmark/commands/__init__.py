@@ -8,6 +8,7 @@ MODULES = (
     "vinebench.commands.bench",
     "vinebench.commands.data",
     "vinebench.commands.train",
+    "vinebench.commands.models",
     "vinebench.commands.export",
     "vinebench.commands.report",
     "vinebench.commands.check",

@@ -21,19 +21,24 @@ def add_data_options(p, many: bool = False) -> None:
 
 
 def add_training_options(p) -> None:
-    """--recipe, --epochs and --batch-size: how a learned method run without --weights is trained
-    (the seed is the command's --seed, when given)."""
+    """--recipe, --epochs, --batch-size and --models: how a learned method run without --weights
+    is trained, or where its trained model is (the seed is the command's --seed, when given)."""
     p.add_argument("--recipe", default="auto",
                    help="training recipe of a learned method without --weights: auto (paper on "
                         "CUDA, cpu otherwise), paper, cpu or smoke (default: %(default)s)")
     p.add_argument("--epochs", type=int, help="training epochs (the recipe's milestones follow)")
     p.add_argument("--batch-size", type=int, help="training batch size (an even number >= 4)")
+    p.add_argument("--models", type=Path, metavar="DIR",
+                   help="model store of `vinebench train --models DIR`: use the model trained there "
+                        "for the cell (same method, recipe, seed and training scans), never train "
+                        "one (default: <cache folder>/models, where a missing model is trained)")
 
 
 def training_options(args) -> dict:
     """The RunOptions fields of the training options (--seed seeds the training when given)."""
     return {"recipe": args.recipe, "epochs": args.epochs, "batch_size": args.batch_size,
-            "train_seed": args.seed}
+            "train_seed": args.seed, "models": args.models,
+            "train_missing": args.models is None}
 
 
 def register(sub) -> None:

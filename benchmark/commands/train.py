@@ -1,7 +1,7 @@
 """`vinebench train --method M --protocol P`: train a learned method on a protocol's training sets.
 
-One model per distinct training set of the protocol's cells, kept in the model store (the cache
-folder, or --out DIR). Under `torchrun --nproc_per_node N -m vinebench train ...` the processes
+One model per distinct training set of the protocol's cells, kept in the model store
+(<cache folder>/models, or --models DIR, which `vinebench run --models DIR` then reads). Under `torchrun --nproc_per_node N -m vinebench train ...` the processes
 train one model together with DistributedDataParallel.
 
 Unless OMP_WAIT_POLICY is set, it is set to PASSIVE before torch loads: OpenMP threads that spin
@@ -29,7 +29,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, help="training seed (default: the recipe's)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="where to train (default: %(default)s)")
-    p.add_argument("--out", type=Path, help="model store folder (default: <cache folder>/models)")
+    p.add_argument("--models", "--out", dest="models", type=Path, metavar="DIR",
+                   help="model store folder (default: <cache folder>/models); --out is another "
+                        "name for it")
     p.add_argument("--resume", action="store_true", help="continue an interrupted training")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=main)
@@ -37,26 +39,24 @@ def register(sub) -> None:
 
 def main(args) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read once, when torch loads OpenMP
-    from vinebench.errors import VinebenchError
     from vinebench.nn.runtime import resolve_device
     from vinebench.registry import protocol
-    from vinebench.runner import open_data
+    from vinebench.runner import check_training_values, open_data
     from vinebench.synth.presets import preset
     from vinebench.train.cells import train_protocol
     from vinebench.train.distributed import leave, local_device, process_group
     from vinebench.train.modelstore import ModelStore
 
-    for flag, value in (("--epochs", args.epochs), ("--batch-size", args.batch_size)):
-        if value is not None and value < 1:
-            raise VinebenchError(f"{flag} {value}: give a positive number")
+    check_training_values(args.recipe, args.epochs, args.batch_size)
     device = local_device(args.device)
     group = process_group(resolve_device(device))
     say = print if group.main else (lambda text: None)
     try:
-        store = open_data(args.data, protocol(args.protocol).dataset, preset(args.preset))
+        dataset = protocol(args.protocol).dataset
         outcomes = train_protocol(
-            args.method, args.protocol, store, recipe=args.recipe, epochs=args.epochs,
-            batch_size=args.batch_size, seed=args.seed, device=device, models=ModelStore(args.out),
+            args.method, args.protocol, lambda: open_data(args.data, dataset, preset(args.preset)),
+            recipe=args.recipe, epochs=args.epochs,
+            batch_size=args.batch_size, seed=args.seed, device=device, models=ModelStore(args.models),
             resume=args.resume, quiet=args.quiet, group=group, say=say)
     finally:
         leave(group)

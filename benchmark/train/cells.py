@@ -14,12 +14,14 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from vinebench.atomic import check_writable
 from vinebench.data.store import DatasetStore
 from vinebench.errors import VinebenchError
 from vinebench.protocols.base import Split
 from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
 from vinebench.train.distributed import Group
-from vinebench.train.modelstore import ModelStore, TrainedModel
+from vinebench.train.modelstore import (KeptModel, MissingModelError, ModelKey, ModelStore,
+                                        TrainedModel)
 from vinebench.train.recipes import TrainingPlan, recipe as get_recipe
 from vinebench.train.trainer import model_key, settings_summary, train
 from vinebench.train.tuples import TrainingSet, training_set
@@ -86,18 +88,25 @@ def plan_for(spec: str, recipe: str, device_type: str, epochs: int | None = None
     return get_recipe(recipe, device_type).plan(spec).with_overrides(epochs, batch_size, seed)
 
 
-def train_protocol(spec: str, protocol_name: str, store: DatasetStore, *, recipe: str = "auto",
+def train_protocol(spec: str, protocol_name: str,
+                   store: DatasetStore | Callable[[], DatasetStore], *, recipe: str = "auto",
                    epochs: int | None = None, batch_size: int | None = None, seed: int | None = None,
                    device: str | None = None, models: ModelStore | None = None, resume: bool = False,
                    quiet: bool = False, group: Group | None = None,
                    say: Callable[[str], None] = print) -> list[TrainingOutcome]:
-    """Train (or find) the model of each distinct training set of the protocol's cells."""
+    """Train (or find) the model of each distinct training set of the protocol's cells. `store`
+    may be a function that opens the store: it is called once the names, the recipe and the
+    model store folder are checked, since opening a synthetic twin can mean minutes building it."""
     protocol = get_protocol(protocol_name)
+    method = trainable_method(spec, device)
+    plan = plan_for(spec, recipe, method.device.type, epochs, batch_size, seed)
+    models = models or ModelStore()
+    check_writable(models.root, "--models")
+    if callable(store):
+        store = store()
     if store.dataset != protocol.dataset:
         raise VinebenchError(f"protocol {protocol.name!r} is for dataset {protocol.dataset!r}, but "
                              f"{store.root} holds {store.dataset!r}: pick a {store.dataset} protocol")
-    method = trainable_method(spec, device)
-    plan = plan_for(spec, recipe, method.device.type, epochs, batch_size, seed)
     sets = distinct_training_sets(protocol, store)
     say(f"{spec} on {protocol.name}: {len(sets)} training set{'s' if len(sets) > 1 else ''}; "
         f"{settings_summary(plan)}")
@@ -107,7 +116,8 @@ def train_protocol(spec: str, protocol_name: str, store: DatasetStore, *, recipe
         say(f"[{i}/{len(sets)}] cells {', '.join(group_cells.cells)}: {d['scans']} training scans, "
             f"{d['positives_per_scan']:.1f} positives a scan")
         model = train(method, store, group_cells.data, plan, models=models, resume=resume,
-                      quiet=quiet, group=group, say=say)
+                      quiet=quiet, group=group, say=say,
+                      trained_for={"protocol": protocol.name, "cells": list(group_cells.cells)})
         outcomes.append(TrainingOutcome(group_cells.cells, model))
     return outcomes
 
@@ -122,23 +132,68 @@ class SplitModel:
 
 def models_for_splits(method, store: DatasetStore, table: pd.DataFrame, splits: Sequence[Split],
                       plan: TrainingPlan, *, models: ModelStore | None = None, quiet: bool = False,
-                      say: Callable[[str], None] = print) -> list[SplitModel]:
+                      say: Callable[[str], None] = print, protocol: str | None = None,
+                      train_command: str | None = None) -> list[SplitModel]:
     """What a run of a protocol without --weights uses: for each distinct training set of its
     splits, the model kept for it under `plan`, trained first (resuming an interrupted training)
-    when the model store has none. `method` is left with the last model's weights."""
+    when the model store has none. With `train_command` (the `vinebench train` that makes the
+    model) a missing model is not trained but a MissingModelError that says what the store holds
+    and quotes the command. `method` is left with the last model's weights."""
     models = models or ModelStore()
     out = []
     for members, data in group_splits(store, table, splits):
         key = model_key(method, data, plan)
         cells = ", ".join(splits[i].label for i in members)
         model = models.lookup(key)  # reads and hashes model.pth: once
+        if model is None and train_command is not None:
+            raise MissingModelError(missing_model(models, key, store.fingerprint, cells, protocol,
+                                                  train_command))
         if model is None:
             d = data.describe()
             say(f"no trained {plan.method} for {cells} yet: training it ({d['scans']} training "
                 f"scans; {settings_summary(plan)})")
             model = train(method, store, data, plan, models=models, resume=True, quiet=quiet,
-                          say=say)
+                          say=say, trained_for={"protocol": protocol, "cells": [
+                              splits[i].label for i in members]} if protocol else None)
         say(f"{plan.method} for {cells}: {'the kept' if model.reused else 'the new'} model "
             f"{model.weights} (sha256 {model.sha256[:16]})")
         out.append(SplitModel(tuple(members), model))
     return out
+
+
+def missing_model(models: ModelStore, key: ModelKey, fingerprint: str, cells: str,
+                  protocol: str | None, train_command: str) -> str:
+    """Why no model of `models` serves `key`: each model of the same method with how it differs,
+    and the command that trains the one wanted."""
+    of = f" of {protocol}" if protocol and protocol != cells else ""
+    wanted = (f"{key.method} (recipe {key.recipe}, seed {key.seed}) trained on dataset fingerprint "
+              f"{fingerprint[:12]} for {cells}{of}")
+    kept = models.kept(key.method)
+    if kept:
+        held = "; ".join(f"{m.name}: {_differences(m, key, fingerprint)}" for m in kept)
+        there = f"{models.root} holds {len(kept)} other {key.method} model(s) ({held})"
+    else:
+        there = f"{models.root} holds no complete {key.method} model"
+    return f"no model {wanted}: {there}; train it with `{train_command}`"
+
+
+def _differences(model: KeptModel, key: ModelKey, fingerprint: str) -> str:
+    """How a kept model's key differs from `key`, in the words a user chooses them by."""
+    theirs = (model.record or {}).get("key") or {}
+    row = model.summary()
+    said = []
+    if theirs.get("recipe") != key.recipe:
+        said.append(f"recipe {theirs.get('recipe')}")
+    if theirs.get("seed") != key.seed:
+        said.append(f"seed {theirs.get('seed')}")
+    if row["fingerprint"] != fingerprint:
+        said.append(f"dataset {row['dataset']} fingerprint {str(row['fingerprint'])[:12]}")
+    elif theirs.get("split_hash") != key.split_hash:
+        said.append("other training scans" + (f" (protocol {row['protocol']}, cells "
+                                              f"{', '.join(row['cells'] or [])})"
+                                              if row["protocol"] else ""))
+    if not said and theirs.get("plan_hash") != key.plan_hash:
+        said.append("other training settings (epochs, batch size or recipe values)")
+    if not said and theirs.get("config_hash") != key.config_hash:
+        said.append("another network configuration")
+    return ", ".join(said) or "another training"

@@ -46,6 +46,10 @@ class ModelStoreError(VinebenchError):
     """A model folder whose files do not agree."""
 
 
+class MissingModelError(VinebenchError):
+    """A model store given to a run (--models) holds no model trained for the run's cells."""
+
+
 @dataclass(frozen=True)
 class ModelKey:
     method: str
@@ -75,6 +79,34 @@ class TrainedModel:
     reused: bool
 
 
+@dataclass(frozen=True)
+class KeptModel:
+    """A folder of a model store: `name` is `<method>/<folder>`; `record` is None unless the
+    model is complete, and `problem` then says why."""
+
+    name: str
+    record: dict | None
+    problem: str | None
+
+    @property
+    def spec(self) -> str | None:
+        return ((self.record or {}).get("key") or {}).get("method")
+
+    def summary(self) -> dict:
+        """One row of `vinebench models list`: what the model was trained on and how."""
+        r = self.record or {}
+        key, plan = r.get("key") or {}, r.get("plan") or {}
+        dataset, split = r.get("dataset") or {}, r.get("split") or {}
+        made_for = r.get("trained_for") or {}
+        return {"method": key.get("method"), "recipe": key.get("recipe"), "seed": key.get("seed"),
+                "epochs": (plan.get("settings") or {}).get("epochs"),
+                "dataset": dataset.get("name"), "fingerprint": dataset.get("fingerprint"),
+                "protocol": made_for.get("protocol"), "cells": made_for.get("cells"),
+                "training scans": split.get("scans"), "train_seconds": r.get("train_seconds"),
+                "sha256": (r.get("weights") or {}).get("sha256"), "folder": self.name,
+                "problem": self.problem}
+
+
 class ModelStore:
     def __init__(self, root: Path | str | None = None):
         self.root = Path(root) if root is not None else cache_dir() / "models"
@@ -101,22 +133,36 @@ class ModelStore:
         """The complete model of `key`, or None; a model.pth that does not match its record is an
         error naming the folder."""
         folder = self.folder(key)
-        record_path, weights = folder / RECORD_FILE, folder / WEIGHTS_FILE
-        if not record_path.is_file():
+        if not (folder / RECORD_FILE).is_file():
             return None
-        try:
-            record = json.loads(record_path.read_text())
-            sha = record["weights"]["sha256"]
-        except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-            raise ModelStoreError(f"model record {record_path} is unreadable ({exc}): delete "
-                                  f"{folder} to train the model again") from None
+        record, sha = _read_model(folder)
         if record.get("key") != asdict(key):
-            raise ModelStoreError(f"model record {record_path} names another training: delete "
-                                  f"{folder} to train the model again")
-        if not weights.is_file() or _sha256(weights.read_bytes()) != sha:
-            raise ModelStoreError(f"{weights} is missing or does not match the sha256 in "
-                                  f"{record_path}: delete {folder} to train the model again")
-        return TrainedModel(key, folder, weights, sha, record, reused=True)
+            raise ModelStoreError(f"model record {folder / RECORD_FILE} names another training: "
+                                  f"delete {folder} to train the model again")
+        return TrainedModel(key, folder, folder / WEIGHTS_FILE, sha, record, reused=True)
+
+    def kept(self, method: str | None = None) -> list[KeptModel]:
+        """Every model folder under the root (of one method spec, when given), in folder order:
+        complete ones with their record, the others with what is wrong with them."""
+        out = []
+        for folder in sorted(self.root.glob("*/*")) if self.root.is_dir() else ():
+            if not folder.is_dir() or folder.name.startswith("."):
+                continue
+            name = folder.relative_to(self.root).as_posix()
+            if not (folder / RECORD_FILE).is_file():
+                problem = ("an unfinished training (resume it with --resume)"
+                           if (folder / CHECKPOINT_FILE).is_file() else f"no {RECORD_FILE}")
+                out.append(KeptModel(name, None, problem))
+                continue
+            try:
+                record, _ = _read_model(folder)
+            except ModelStoreError as exc:
+                out.append(KeptModel(name, None, str(exc)))
+                continue
+            out.append(KeptModel(name, record, None))
+        if method is not None:
+            out = [m for m in out if m.record is not None and m.spec == method]
+        return out
 
     def publish(self, key: ModelKey, state_dict: dict[str, Any], record: dict) -> TrainedModel:
         """Write the final weights and their record, and remove the training checkpoint."""
@@ -133,6 +179,21 @@ class ModelStore:
         atomic_write_text(folder / RECORD_FILE, json.dumps(full, indent=2) + "\n")
         self.checkpoint(key).unlink(missing_ok=True)
         return TrainedModel(key, folder, folder / WEIGHTS_FILE, sha, full, reused=False)
+
+
+def _read_model(folder: Path) -> tuple[dict, str]:
+    """The record of the model in `folder` and the sha256 of its model.pth, which must match."""
+    record_path, weights = folder / RECORD_FILE, folder / WEIGHTS_FILE
+    try:
+        record = json.loads(record_path.read_text())
+        sha = record["weights"]["sha256"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ModelStoreError(f"model record {record_path} is unreadable ({exc}): delete "
+                              f"{folder} to train the model again") from None
+    if not weights.is_file() or _sha256(weights.read_bytes()) != sha:
+        raise ModelStoreError(f"{weights} is missing or does not match the sha256 in "
+                              f"{record_path}: delete {folder} to train the model again")
+    return record, sha
 
 
 def _sha256(data: bytes) -> str:

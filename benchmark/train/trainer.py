@@ -41,21 +41,24 @@ def model_key(method: Trainable, data: TrainingSet, plan: TrainingPlan) -> Model
 
 def train(method: Trainable, store: DatasetStore, data: TrainingSet, plan: TrainingPlan, *,
           models: ModelStore | None = None, resume: bool = False, quiet: bool = False,
-          group: Group | None = None, say: Callable[[str], None] = print) -> TrainedModel:
+          group: Group | None = None, say: Callable[[str], None] = print,
+          trained_for: dict | None = None) -> TrainedModel:
     """Train `method`'s network on `data` (clouds from `store`) as `plan` says, or reuse the model
     already kept for the same key. A leftover checkpoint of the same key is continued with
-    resume=True and refused otherwise."""
+    resume=True and refused otherwise. `trained_for` (the protocol and cells the training was
+    made for) goes into the record as it is; it does not key the model."""
     models = models or ModelStore()
     group = group or Group()
     key = model_key(method, data, plan)
     # Only the main process of a distributed training locks: the others wait at its barriers.
     with models.training(key) if group.main else nullcontext():
-        return _train(method, store, data, plan, models, key, resume, quiet, group, say)
+        return _train(method, store, data, plan, models, key, resume, quiet, group, say,
+                      trained_for or {})
 
 
 def _train(method: Trainable, store: DatasetStore, data: TrainingSet, plan: TrainingPlan,
            models: ModelStore, key: ModelKey, resume: bool, quiet: bool, group: Group,
-           say: Callable[[str], None]) -> TrainedModel:
+           say: Callable[[str], None], trained_for: dict) -> TrainedModel:
     found = models.lookup(key)
     if found is not None:
         return found
@@ -70,7 +73,8 @@ def _train(method: Trainable, store: DatasetStore, data: TrainingSet, plan: Trai
         state = ckpt.load(path, identity)
     else:
         say(f"training {plan.method} into {models.folder(key)}")
-    return _Run(method, store, data, plan, models, key, identity, group, quiet, say).run(state)
+    return _Run(method, store, data, plan, models, key, identity, group, quiet, say,
+                trained_for).run(state)
 
 
 class _Run:
@@ -78,7 +82,7 @@ class _Run:
 
     def __init__(self, method: Trainable, store: DatasetStore, data: TrainingSet, plan: TrainingPlan,
                  models: ModelStore, key: ModelKey, identity: dict, group: Group, quiet: bool,
-                 say: Callable[[str], None]):
+                 say: Callable[[str], None], trained_for: dict | None = None):
         self.method, self.store, self.data, self.plan = method, store, data, plan
         self.models, self.key, self.identity, self.group = models, key, identity, group
         self.quiet, self.say = quiet or not group.main, say
@@ -102,6 +106,7 @@ class _Run:
         self.sampler = make_sampler(data, plan)
         self.history: list[dict] = []
         self.seconds = 0.0
+        self.trained_for = trained_for or {}
 
     def run(self, state: dict | None) -> TrainedModel:
         torch.manual_seed(self.plan.seed)
@@ -208,6 +213,7 @@ class _Run:
                            "config": self.method.model_config(), "config_hash": self.key.config_hash,
                            "params": self.method.meta.params},
                 "split": self.data.describe(),
+                **({"trained_for": self.trained_for} if self.trained_for else {}),
                 "dataset": {"name": self.store.dataset, "fingerprint": self.store.fingerprint,
                             "synthetic": self.store.synthetic},
                 "plan": self.plan.to_json(),
