@@ -1,4 +1,4 @@
-"""Point-cloud preprocessing of the Minkowski-family methods (REFERENCE section 1), as settings.
+"""Point-cloud preprocessing of the Minkowski-family methods (docs/reference.md section 1), as settings.
 
 Steps, in order, each a setting so that ablations can vary it:
 1. `drop_zero`: drop a point when any of x, y, z is exactly 0 (intensity plays no part);

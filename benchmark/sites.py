@@ -1,7 +1,7 @@
 """The facts of the two datasets: their names, sensors and sites, each site's UTM zone, the test
 zones of the zone-based protocols, the training tuple radii and the sampling steps.
 
-Every module that needs one of these imports it from here (REFERENCE.md sections 4 to 6).
+Every module that needs one of these imports it from here (docs/reference.md sections 4 to 6).
 """
 
 from __future__ import annotations

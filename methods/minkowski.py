@@ -5,7 +5,7 @@ and keep the seed repositories' parameter names and MinkowskiEngine's weight sha
 saved by the seed code load with `--weights PATH`. This module does not import torch: the factory
 does, when a network is built.
 
-Each cloud is preprocessed as REFERENCE section 1 describes (zero filter, horizontal range < 60 m,
+Each cloud is preprocessed as docs/reference.md section 1 describes (zero filter, horizontal range < 60 m,
 centroid and scale 60 normalisation, 0.01 quantisation: all settings), voxelised with the constant
 feature 1, embedded in batches under torch.inference_mode, in eval mode.
 

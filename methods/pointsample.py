@@ -3,7 +3,7 @@
 The original networks read submaps of exactly 4,096 points, zero-mean and inside [-1, 1]. A LiDAR
 scan becomes one in four steps:
 1. filter: drop a point when any of x, y, z is exactly 0 (`drop_zero`) and keep horizontal range
-   sqrt(x^2 + y^2) < `max_range` metres, as the Minkowski preprocessing does (REFERENCE section 1);
+   sqrt(x^2 + y^2) < `max_range` metres, as the Minkowski preprocessing does (docs/reference.md section 1);
 2. voxel grid toward `points`: when more points remain, bisect the voxel edge (on a log scale) for
    the largest edge whose grid still has at least `points` occupied voxels, and keep each voxel's
    centroid: an even spread over the scene instead of the sensor's dense near field;

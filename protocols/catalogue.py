@@ -1,4 +1,4 @@
-"""The named protocols: short declarative entries (constants from REFERENCE.md sections 4-5)."""
+"""The named protocols: short declarative entries (constants from docs/reference.md sections 4-5)."""
 
 from __future__ import annotations
 

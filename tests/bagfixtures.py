@@ -140,7 +140,7 @@ def write_recording(path: Path, container: str, sensor: str, *, seconds: float =
 
 def expected_samples(fix_t: np.ndarray, scan_t: np.ndarray, northing, step: float,
                      max_gap: float = 2.0) -> np.ndarray:
-    """Indices of the scans the REFERENCE rule keeps (written out plainly, independent of
+    """Indices of the scans the rule of docs/reference.md section 5 keeps (written out plainly, independent of
     vinebench.data.sampling): keep a fix farther than `step` from the last kept one, take the scan
     nearest in time; scans outside the fixes or between fixes more than max_gap apart are not
     candidates. `fix_t` are the usable fixes."""

@@ -1,4 +1,4 @@
-"""Preprocessing of the Minkowski-family methods on hand-made clouds (REFERENCE section 1)."""
+"""Preprocessing of the Minkowski-family methods on hand-made clouds (docs/reference.md section 1)."""
 
 from __future__ import annotations
 

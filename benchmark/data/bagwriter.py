@@ -17,7 +17,7 @@ from vinebench.data.pointcloud2 import DATATYPE_OF, POINTCLOUD2
 
 CONTAINERS = ("ros1", "ros1-bz2", "ros1-lz4", "mcap", "sqlite3")
 
-# Topics of the real recordings (REFERENCE.md, section 6).
+# Topics of the real recordings (docs/reference.md section 6).
 TOPICS = {
     "velodyne": "/velodyne/velodyne_points",
     "livox": "/livox/lidar",

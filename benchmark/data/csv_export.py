@@ -1,4 +1,4 @@
-"""The CSV export layout the seed code reads (REFERENCE.md, section 6).
+"""The CSV export layout the seed code reads (docs/reference.md section 6).
 
 TEMPO-VINE::
 

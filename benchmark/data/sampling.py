@@ -1,6 +1,6 @@
 """Which scans of a run to keep: time base, positions at scan times, distance-based sampling.
 
-The rule of the seed code (REFERENCE.md, section 5): walk the GNSS fixes in time order and keep a fix
+The rule of the seed code (docs/reference.md section 5): walk the GNSS fixes in time order and keep a fix
 when it is farther than the step from the last kept one (the first fix is kept); for each kept fix
 take the scan nearest in time. The kept scan's position is the track interpolated at its own time.
 """

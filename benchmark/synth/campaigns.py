@@ -1,6 +1,6 @@
 """Campaigns and runs of the two twins, and where each run's bag goes.
 
-TEMPO-VINE (REFERENCE.md section 6): 11 campaigns, February to October (two in June, two in July);
+TEMPO-VINE (docs/reference.md section 6): 11 campaigns, February to October (two in June, two in July);
 per campaign in the trellis section run1 (10 inter-rows, serpentine, every other one), run2 (the first 4 as run1,
 then 4 more in the opposite direction), from June a run3 (the first 3 in reverse); in the pergola
 section two runs on one path. Husky at about 1 m/s with a Velodyne VLP-16 on a mast and a Livox

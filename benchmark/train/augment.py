@@ -1,4 +1,4 @@
-"""Training augmentation of the Minkowski family (REFERENCE section 1), in normalised units.
+"""Training augmentation of the Minkowski family (docs/reference.md section 1), in normalised units.
 
 Per cloud, in this order: jitter N(0, 0.001) clipped at +-0.002 per coordinate; removal of a random
 share U(0, 0.1) of the points; one random translation 0.01 * N(0, 1) per axis; with p 0.4, removal

@@ -1,4 +1,4 @@
-"""Training losses on one batch's descriptors (REFERENCE section 3).
+"""Training losses on one batch's descriptors (docs/reference.md section 3).
 
 Every loss takes embeddings (n, d) and two (n, n) boolean masks with a False diagonal: `positives`
 (pairs within the positive radius) and `negatives` (pairs beyond the non-negative radius); a pair
