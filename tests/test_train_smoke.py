@@ -7,7 +7,7 @@
   Smooth AP loss of scans it never trained on (the test zones' scans, batched by the pair sampler,
   without augmentation) falls clearly below the untrained network's.
 
-The slow tests train the cpu recipe on default twins, where Recall@1 rises clearly too (the README
+The slow tests train the cpu recipe on default twins, where Recall@1 rises clearly too (docs/measurements.md
 gives the numbers): MinkUNeXt-VINE on TEMPO-VINE, and PointNetVLAD and LPD-Net on BLT: the point
 networks learn too slowly for a smoke budget (about two points of Recall@1 on the tiny BLT twin).
 The recall is computed on the zone protocol's pairs among every fifth run, to keep the embedding

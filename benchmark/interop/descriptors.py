@@ -28,7 +28,7 @@ SUFFIXES = (".npy", ".npz", ".h5", ".hdf5")
 LAYOUTS = {"array": "a plain (N, D) array in the order of `vinebench export --format ids`",
            "ids+descriptors": "arrays `ids` and `descriptors`",
            "per-scan": "one (D,) array per scan, named by its scan id"}
-_FIX = "see README, 'Descriptors computed elsewhere'"
+_FIX = "see docs/interop.md, 'Descriptors computed elsewhere'"
 
 
 @dataclass(frozen=True, eq=False)

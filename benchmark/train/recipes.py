@@ -233,7 +233,7 @@ PAPER = Recipe("paper",
                                  ("pointnetvlad", _POINTNETVLAD), ("lpdnet", _LPDNET)))
 
 # Calibrated on the default TEMPO-VINE twin's tempo_livox_zones (4,275 training scans) on the
-# 2-core machine: see the README's training section for the measured time and recall.
+# 2-core machine: docs/measurements.md gives the measured time and recall.
 # The point networks embed 4,096 points per cloud and train on tuples of 22: their budget is
 # counted in tuples (3 epochs of at most 4 batches of 4 tuples, 1,056 clouds, hard negatives from
 # a pool of 256 cached descriptors), at a higher learning rate than the paper's.
