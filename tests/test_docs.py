@@ -160,6 +160,25 @@ def module_problem(span: str) -> str | None:
     return f"`{span}`: no such module"
 
 
+@cache
+def every_flag() -> frozenset[str]:
+    """The long options of every vinebench command, and those pending."""
+    found, todo = set(), [parser()]
+    while todo:
+        p = todo.pop()
+        found |= {o for a in p._actions for o in a.option_strings if o.startswith("--")}
+        todo += list((_subcommands(p) or {}).values())
+    return frozenset(found | {flag for _, flag in PENDING_FLAGS if flag})
+
+
+def flag_problem(span: str) -> str | None:
+    """A span that is a bare option (`--resume`, `--format ids`) names one some command has."""
+    match = re.match(r"--[A-Za-z][\w-]*(?=[\s=]|$)", span)
+    if match and match.group(0) not in every_flag():
+        return f"`{span}`: no vinebench command has the flag {match.group(0)}"
+    return None
+
+
 def _subcommands(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser] | None:
     for action in p._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -241,7 +260,7 @@ def problems(text: str, where: Path) -> list[str]:
     for line in prose:
         for _, span in _CODE_SPAN.findall(line):
             span = span.strip()
-            out += [p for p in (path_problem(span), module_problem(span)) if p]
+            out += [p for p in (path_problem(span), module_problem(span), flag_problem(span)) if p]
             out += command_problems(span)
     for line in code:
         out += command_problems(line.strip().removeprefix("$ "))
@@ -268,13 +287,13 @@ Good: [the data page](docs/data.md#what-a-store-guarantees), [here](#its-second-
 `benchmark/eval/metrics.py`, `results/twin/`, `vinebench.report.aggregate`,
 `vinebench run --method scan_context --protocol tempo_livox_zones --overwrite always`,
 `vinebench models list --models DIR`, `sensor_msgs/NavSatFix`, `<cache>/models`,
-`model/minkunext.py` (another repository's).
+`model/minkunext.py` (another repository's), `--resume`, `--format ids`.
 
 Bad: [gone](docs/nothere.md), [no anchor](#nowhere), [far anchor](docs/data.md#nowhere),
 `benchmark/eval/metric.py`, `benchmrk/cli.py`, `vinebench/regression/grid.py`,
 `vinebench.report.nosuch`,
 `vinebench run --method scan_context --overwrit always`, `vinebench rn --method x`,
-`vinebench models lst`.
+`vinebench models lst`, `--overwirte always`.
 
 ```
 bash scripts/setup && vinebench train --method minkunext --protocol blt_zones --models DIR
@@ -301,6 +320,7 @@ def test_checker_catches_each_misnamed_thing():
         "`vinebench suite run paper_backbones --shards 1/2`: vinebench suite run has no flag --shards",
         "`python3 -m pytest -m \"not integration and not slo\"`: no pytest marker 'slo' (pyproject.toml)",
         "`bash scripts/setpu`: no script scripts/setpu",
+        "`--overwirte always`: no vinebench command has the flag --overwirte",
     ]
     assert sorted(found) == sorted(expected)
 
