@@ -19,15 +19,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Commands and flags documented ahead of their code: (command words, flag), "" naming the command.
+# Documented ahead of their code: (vinebench command words, flag; "" the command itself), and
+# ("pytest -m", marker).
 PENDING_FLAGS = {
     ("train", "--models"),
     ("run", "--models"),
     ("suite run", "--models"),
     ("models list", ""),
     ("models list", "--models"),
+    ("pytest -m", "integration"),
 }
-PENDING_MARKERS = {"integration"}
+_MARKERS = "pytest -m"  # the command words of a pending marker
 
 _FENCE = re.compile(r"^\s*(```|~~~)")
 _CODE_SPAN = re.compile(r"(`+)(.+?)\1")
@@ -52,7 +54,7 @@ def top_level() -> frozenset[str]:
         names = {p.split("/")[0] for p in tracked}
     except (OSError, subprocess.CalledProcessError):
         names = set()
-    return frozenset(names | {"docs"} if names else {p.name for p in ROOT.iterdir()})
+    return frozenset((names | {"docs"}) if names else {p.name for p in ROOT.iterdir()})
 
 
 @cache
@@ -168,7 +170,7 @@ def every_flag() -> frozenset[str]:
         p = todo.pop()
         found |= {o for a in p._actions for o in a.option_strings if o.startswith("--")}
         todo += list((_subcommands(p) or {}).values())
-    return frozenset(found | {flag for _, flag in PENDING_FLAGS if flag})
+    return frozenset(found | {flag for _, flag in PENDING_FLAGS if flag.startswith("--")})
 
 
 def flag_problem(span: str) -> str | None:
@@ -226,7 +228,8 @@ def pytest_problems(words: list[str], text: str) -> list[str]:
     for i, word in enumerate(words[:-1]):
         if word == "-m":
             for name in re.findall(r"[A-Za-z_]\w*", words[i + 1]):
-                if name not in {"and", "or", "not"} | registered_markers() | PENDING_MARKERS:
+                pending = {flag for command, flag in PENDING_FLAGS if command == _MARKERS}
+                if name not in {"and", "or", "not"} | registered_markers() | pending:
                     out.append(f"`{text}`: no pytest marker {name!r} (pyproject.toml)")
     return out
 
