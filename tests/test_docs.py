@@ -334,3 +334,33 @@ def test_readme_standings_are_the_records():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     assert block_of(readme, "README.md") == standings_markdown([ROOT / "results" / "twin"]), (
         "README.md's standings differ from results/twin: run python -m vinebench.report.readme")
+
+
+def test_standings_block_is_replaced_between_its_markers_only():
+    from vinebench.report.readme import BEGIN, END, block_of, replace_block
+
+    text = f"# Title\n\nbefore\n{BEGIN}\n| old |\n{END}\nafter\n"
+    updated = replace_block(text, "| a |\n|---|\n| 1 |", "R.md")
+    assert updated == f"# Title\n\nbefore\n{BEGIN}\n| a |\n|---|\n| 1 |\n{END}\nafter\n"
+    assert block_of(updated, "R.md") == "| a |\n|---|\n| 1 |"
+
+
+@pytest.mark.parametrize("body", ["no markers", "{END}\n{BEGIN}", "{BEGIN}\n{BEGIN}\n{END}",
+                                  "{BEGIN}\nno end"])
+def test_standings_markers_missing_or_misplaced_are_refused(body):
+    from vinebench.errors import VinebenchError
+    from vinebench.report.readme import BEGIN, END, replace_block
+
+    with pytest.raises(VinebenchError, match="R.md: needs one line"):
+        replace_block(body.format(BEGIN=BEGIN, END=END), "x", "R.md")
+
+
+def test_standings_command_fails_in_one_line_on_a_readme_without_markers(tmp_path, capsys):
+    from vinebench.report.readme import main
+
+    readme = tmp_path / "README.md"
+    readme.write_text("# no table here\n")
+    assert main([str(readme), "--results", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"vinebench: error: {readme}: needs one line") and err.count("\n") == 1
+    assert readme.read_text() == "# no table here\n"

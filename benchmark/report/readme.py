@@ -82,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         text = args.readme.read_text(encoding="utf-8")
+        block_of(text, str(args.readme))  # the markers are checked before any record is read
         updated = replace_block(text, standings_markdown(args.results or [DEFAULT_RESULTS]),
                                 str(args.readme))
     except (OSError, VinebenchError) as exc:
