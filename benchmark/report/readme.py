@@ -56,21 +56,26 @@ def standings_markdown(folders: list[Path]) -> str:
                     tablefmt="github", disable_numparse=True)
 
 
-def replace_block(text: str, block: str, where: str) -> str:
-    """`text` with the lines between BEGIN and END replaced by `block`."""
-    lines = text.split("\n")
+def _markers(lines: list[str], where: str) -> tuple[int, int]:
+    """The line numbers of BEGIN and END, which must each stand once, in that order."""
     if lines.count(BEGIN) != 1 or lines.count(END) != 1 or lines.index(BEGIN) > lines.index(END):
         raise VinebenchError(f"{where}: needs one line {BEGIN!r} and, after it, one line {END!r} "
                              "around the standings table")
-    start, stop = lines.index(BEGIN), lines.index(END)
+    return lines.index(BEGIN), lines.index(END)
+
+
+def replace_block(text: str, block: str, where: str) -> str:
+    """`text` with the lines between BEGIN and END replaced by `block`."""
+    lines = text.split("\n")
+    start, stop = _markers(lines, where)
     return "\n".join([*lines[:start + 1], block, *lines[stop:]])
 
 
 def block_of(text: str, where: str) -> str:
     """What stands between BEGIN and END in `text`."""
-    replace_block(text, "", where)  # checks the markers
     lines = text.split("\n")
-    return "\n".join(lines[lines.index(BEGIN) + 1:lines.index(END)])
+    start, stop = _markers(lines, where)
+    return "\n".join(lines[start + 1:stop])
 
 
 def main(argv: list[str] | None = None) -> int:
