@@ -64,6 +64,8 @@ class RunOptions:
     epochs: int | None = None
     batch_size: int | None = None
     train_seed: int | None = None    # None: the recipe's seed
+    validation: int | None = None    # training scans held out for the training curve
+    continued: bool = False          # --epochs continues the recipe's schedule (a budget study)
     models: Path | None = None       # the model store (default: <cache folder>/models)
     say: Callable[[str], None] = print  # where the run says that it trains, and which model it uses
 
@@ -91,7 +93,8 @@ def run(opts: RunOptions) -> RunOutcome:
     record, save. Everything that can be checked without the data is checked first."""
     started = time.perf_counter()
     cell = resolve(opts)
-    path = results.record_path(opts.out, cell.protocol.dataset, cell.protocol.name, opts.method)
+    path = results.record_path(opts.out, cell.protocol.dataset, cell.protocol.name,
+                               opts.method + record_tag(cell, opts))
     with results.writing(path):
         return _run_cell(cell, path, opts, started)
 
@@ -205,6 +208,24 @@ def resolve(opts: RunOptions) -> Cell:
     return Cell(name, variant, opts.method, entry, config, protocol)
 
 
+def record_tag(cell: Cell, opts: RunOptions) -> str:
+    """What a record's file name adds to the method spec so that the records of one cell trained
+    otherwise sit side by side: `-seed<S>` for a training seed other than the recipe's, and
+    `-epochs<N>` for a training continued to N epochs. Empty for the recipe's own training."""
+    if not cell.entry.meta.learned or opts.weights is not None:
+        return ""
+    from vinebench.nn.runtime import resolve_device
+    from vinebench.train.recipes import recipe
+
+    tag = ""
+    seed = recipe(opts.recipe, resolve_device(opts.device).type).seed
+    if opts.train_seed is not None and opts.train_seed != seed:
+        tag += f"-seed{opts.train_seed}"
+    if opts.continued and opts.epochs is not None:
+        tag += f"-epochs{opts.epochs}"
+    return tag
+
+
 def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
     if store.dataset != protocol.dataset:
         raise VinebenchError(f"protocol {protocol.name!r} is for dataset {protocol.dataset!r}, but "
@@ -213,7 +234,8 @@ def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
 
 def _check_training_options(entry: MethodEntry, opts: RunOptions) -> None:
     given = [flag for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
-                                      ("--epochs", opts.epochs), ("--batch-size", opts.batch_size))
+                                      ("--epochs", opts.epochs), ("--batch-size", opts.batch_size),
+                                      ("--validation", opts.validation))
              if value is not None]
     if given and not entry.meta.learned:
         raise VinebenchError(f"{given[0]} is for learned methods; method {entry.meta.name!r} is "
@@ -246,7 +268,7 @@ def training_plan(cell: Cell, method: Method, opts: RunOptions) -> TrainingPlan 
     from vinebench.train.cells import plan_for
 
     return plan_for(cell.spec, opts.recipe, method.device.type, opts.epochs, opts.batch_size,
-                    opts.train_seed)
+                    opts.train_seed, opts.validation, opts.continued)
 
 
 def train_needed(method: Method, plan: TrainingPlan | None, store: DatasetStore, table, splits,
@@ -267,13 +289,27 @@ def training_doc(trained: Trained | None, splits) -> dict | None:
     folder inside the model store (`<cache folder>/models` or `--models`), never a machine's path."""
     if trained is None:
         return None
-    return {"recipe": trained.plan.recipe, "seed": trained.plan.seed,
-            "plan": trained.plan.to_json(), "plan_hash": trained.plan.hash(),
-            "models": [{"cells": [splits[i].label for i in m.splits],
-                        "sha256": m.model.sha256, "key": m.model.key.digest,
-                        "split_hash": m.model.key.split_hash, "folder": m.model.key.folder,
-                        "train_seconds": m.model.record.get("train_seconds")}
-                       for m in trained.models]}
+    from vinebench.train.trainer import clouds_seen, curve_of
+    from vinebench.train.validation import RULE
+
+    models = [{"cells": [splits[i].label for i in m.splits],
+               "sha256": m.model.sha256, "key": m.model.key.digest,
+               "split_hash": m.model.key.split_hash, "folder": m.model.key.folder,
+               "train_seconds": m.model.record.get("train_seconds"),
+               "curve": curve_of(m.model.record),
+               "clouds_seen": clouds_seen(m.model.record.get("history") or []),
+               **{k: m.model.record[k] for k in ("validation", "continued_from")
+                  if k in m.model.record}}
+              for m in trained.models]
+    doc = {"recipe": trained.plan.recipe, "seed": trained.plan.seed,
+           "plan": trained.plan.to_json(), "plan_hash": trained.plan.hash(),
+           "clouds_seen": sum(m["clouds_seen"] for m in models),
+           "validation": ({"scans": trained.plan.settings.validation, "rule": RULE}
+                          if trained.plan.settings.validation else None),
+           "models": models}
+    if len(models) == 1:  # one model: its curve is the record's (several: each model's own)
+        doc["curve"] = models[0]["curve"]
+    return doc
 
 
 def record_inputs(cell: Cell, method: Method, store: DatasetStore,

@@ -28,12 +28,20 @@ def add_training_options(p) -> None:
                         "CUDA, cpu otherwise), paper, cpu or smoke (default: %(default)s)")
     p.add_argument("--epochs", type=int, help="training epochs (the recipe's milestones follow)")
     p.add_argument("--batch-size", type=int, help="training batch size (an even number >= 4)")
+    add_validation_option(p)
+
+
+def add_validation_option(p) -> None:
+    p.add_argument("--validation", type=int, metavar="N",
+                   help="hold N training scans out of training and score the network on them "
+                        "before the first epoch and after each (the training curve); a plan with "
+                        "a slice keys another model (default: none held out)")
 
 
 def training_options(args) -> dict:
     """The RunOptions fields of the training options (--seed seeds the training when given)."""
     return {"recipe": args.recipe, "epochs": args.epochs, "batch_size": args.batch_size,
-            "train_seed": args.seed}
+            "train_seed": args.seed, "validation": args.validation}
 
 
 def register(sub) -> None:

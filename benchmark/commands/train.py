@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    from vinebench.commands.run import add_data_options
+    from vinebench.commands.run import add_data_options, add_validation_option
 
     p = sub.add_parser("train", help="train a learned method on a protocol's training split(s)")
     p.add_argument("--method", required=True, help="learned method, name or name+variant")
@@ -27,10 +27,13 @@ def register(sub) -> None:
     p.add_argument("--epochs", type=int, help="epochs (the recipe's milestones follow)")
     p.add_argument("--batch-size", type=int, help="elements per batch (an even number >= 4)")
     p.add_argument("--seed", type=int, help="training seed (default: the recipe's)")
+    add_validation_option(p)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="where to train (default: %(default)s)")
     p.add_argument("--out", type=Path, help="model store folder (default: <cache folder>/models)")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted training")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted training; with --epochs N past the recipe's, "
+                        "continue the kept model of the recipe's plan to N epochs")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=main)
 
@@ -45,6 +48,7 @@ def main(args) -> int:
     from vinebench.train.cells import train_protocol
     from vinebench.train.distributed import leave, local_device, process_group
     from vinebench.train.modelstore import ModelStore
+    from vinebench.train.trainer import curve_of, curve_text
 
     for flag, value in (("--epochs", args.epochs), ("--batch-size", args.batch_size)):
         if value is not None and value < 1:
@@ -56,7 +60,8 @@ def main(args) -> int:
         store = open_data(args.data, protocol(args.protocol).dataset, preset(args.preset))
         outcomes = train_protocol(
             args.method, args.protocol, store, recipe=args.recipe, epochs=args.epochs,
-            batch_size=args.batch_size, seed=args.seed, device=device, models=ModelStore(args.out),
+            batch_size=args.batch_size, seed=args.seed, validation=args.validation, device=device,
+            models=ModelStore(args.out),
             resume=args.resume, quiet=args.quiet, group=group, say=say)
     finally:
         leave(group)
@@ -64,4 +69,5 @@ def main(args) -> int:
         rec = o.model.record
         state = "already trained" if o.model.reused else f"trained in {rec['train_seconds']:.0f} s"
         say(f"{', '.join(o.cells)}: {state}, sha256 {o.model.sha256[:16]}: {o.model.weights}")
+        say(curve_text(curve_of(rec)))
     return 0

@@ -82,22 +82,55 @@ def distinct_training_sets(protocol, store: DatasetStore) -> list[TrainingCells]
 
 
 def plan_for(spec: str, recipe: str, device_type: str, epochs: int | None = None,
-             batch_size: int | None = None, seed: int | None = None) -> TrainingPlan:
-    return get_recipe(recipe, device_type).plan(spec).with_overrides(epochs, batch_size, seed)
+             batch_size: int | None = None, seed: int | None = None,
+             validation: int | None = None, continued: bool = False) -> TrainingPlan:
+    """The recipe's plan of `spec` with the overrides; `continued`: --epochs runs the recipe's
+    schedule on (a continuation of the recipe's model) instead of stretching it."""
+    base = get_recipe(recipe, device_type).plan(spec)
+    if continued and epochs is not None:
+        return base.with_overrides(None, batch_size, seed, validation).continued(epochs)
+    return base.with_overrides(epochs, batch_size, seed, validation)
+
+
+def resume_plan(method, data: TrainingSet, stretched: TrainingPlan, continued: TrainingPlan | None,
+                models: ModelStore) -> TrainingPlan:
+    """What `train --resume --epochs N` trains: the N-epoch plan when a model or checkpoint of it
+    is kept (the interrupted training goes on, as before continuations existed); else the
+    continuation of the recipe's schedule when a model it continues, or a model or checkpoint of
+    it, is kept; else the N-epoch plan afresh."""
+    def kept(plan: TrainingPlan) -> bool:
+        key = model_key(method, data, plan)
+        return models.checkpoint(key).exists() or models.lookup(key) is not None
+
+    if continued is None or kept(stretched):
+        return stretched
+    key = model_key(method, data, continued)
+    if kept(continued) or any(continued.continues(m.record.get("plan"))
+                              for m in models.siblings(key)):
+        return continued
+    return stretched
 
 
 def train_protocol(spec: str, protocol_name: str, store: DatasetStore, *, recipe: str = "auto",
                    epochs: int | None = None, batch_size: int | None = None, seed: int | None = None,
-                   device: str | None = None, models: ModelStore | None = None, resume: bool = False,
+                   validation: int | None = None, device: str | None = None,
+                   models: ModelStore | None = None, resume: bool = False,
                    quiet: bool = False, group: Group | None = None,
                    say: Callable[[str], None] = print) -> list[TrainingOutcome]:
-    """Train (or find) the model of each distinct training set of the protocol's cells."""
+    """Train (or find) the model of each distinct training set of the protocol's cells. With
+    `resume` and more `epochs` than the recipe's, a kept model of the recipe's plan is continued
+    (see `resume_plan`)."""
     protocol = get_protocol(protocol_name)
     if store.dataset != protocol.dataset:
         raise VinebenchError(f"protocol {protocol.name!r} is for dataset {protocol.dataset!r}, but "
                              f"{store.root} holds {store.dataset!r}: pick a {store.dataset} protocol")
     method = trainable_method(spec, device)
-    plan = plan_for(spec, recipe, method.device.type, epochs, batch_size, seed)
+    plan = plan_for(spec, recipe, method.device.type, epochs, batch_size, seed, validation)
+    recipe_epochs = plan_for(spec, recipe, method.device.type).settings.epochs
+    continued = (plan_for(spec, recipe, method.device.type, epochs, batch_size, seed, validation,
+                          continued=True)
+                 if resume and epochs is not None and epochs > recipe_epochs else None)
+    models = models or ModelStore()
     sets = distinct_training_sets(protocol, store)
     say(f"{spec} on {protocol.name}: {len(sets)} training set{'s' if len(sets) > 1 else ''}; "
         f"{settings_summary(plan)}")
@@ -106,7 +139,10 @@ def train_protocol(spec: str, protocol_name: str, store: DatasetStore, *, recipe
         d = group_cells.data.describe()
         say(f"[{i}/{len(sets)}] cells {', '.join(group_cells.cells)}: {d['scans']} training scans, "
             f"{d['positives_per_scan']:.1f} positives a scan")
-        model = train(method, store, group_cells.data, plan, models=models, resume=resume,
+        chosen = resume_plan(method, group_cells.data, plan, continued, models)
+        if chosen is not plan:
+            say(f"continuing the recipe's schedule to {epochs} epochs: {settings_summary(chosen)}")
+        model = train(method, store, group_cells.data, chosen, models=models, resume=resume,
                       quiet=quiet, group=group, say=say)
         outcomes.append(TrainingOutcome(group_cells.cells, model))
     return outcomes

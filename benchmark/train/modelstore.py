@@ -7,7 +7,9 @@ radius makes a new key and a stale model is never reused. Layout, under
 `<cache folder>/models` (vinebench.paths.cache_dir()) unless another root is given::
 
     <method>/<recipe>-seed<seed>-<key digest>/
-        checkpoint.pth   the last complete epoch, while training (removed at the end)
+        checkpoint.pth   the last complete epoch, while training (renamed state.pth at the end)
+        state.pth        the last checkpoint of the finished training but its network (model.pth):
+                         what a longer training goes on from (the optimiser's state, 2x the weights)
         model.pth        the final network state dict (what `load_weights` reads)
         model.json       the record: key, plan, method config, split, history, sha256 of model.pth
 
@@ -40,6 +42,7 @@ MODEL_SCHEMA = 1
 WEIGHTS_FILE = "model.pth"
 RECORD_FILE = "model.json"
 CHECKPOINT_FILE = "checkpoint.pth"
+STATE_FILE = "state.pth"  # the last checkpoint of a published model: what a longer training continues
 
 
 class ModelStoreError(VinebenchError):
@@ -133,6 +136,27 @@ class ModelStore:
         atomic_write_text(folder / RECORD_FILE, json.dumps(full, indent=2) + "\n")
         self.checkpoint(key).unlink(missing_ok=True)
         return TrainedModel(key, folder, folder / WEIGHTS_FILE, sha, full, reused=False)
+
+
+    def siblings(self, key: ModelKey) -> list[TrainedModel]:
+        """The complete models of the same method, config, training set, recipe and seed as `key`
+        under other plans (another number of epochs, say), in folder order."""
+        folder = self.folder(key)
+        out = []
+        for other in sorted(folder.parent.glob(f"{key.recipe}-seed{key.seed}-*")):
+            path = other / RECORD_FILE
+            if other == folder or not path.is_file():
+                continue
+            try:
+                k = ModelKey(**json.loads(path.read_text())["key"])
+            except (OSError, json.JSONDecodeError, KeyError, TypeError):
+                continue  # not a model of this store's layout: lookup() would name it when asked
+            if (k.method, k.config_hash, k.split_hash) == (key.method, key.config_hash,
+                                                           key.split_hash):
+                model = self.lookup(k)
+                if model is not None:
+                    out.append(model)
+        return out
 
 
 def _sha256(data: bytes) -> str:

@@ -14,6 +14,11 @@ that keys the trained model.
 - `smoke`: a few small batches, for tests and CI.
 - `auto`: `paper` on a CUDA device, `cpu` otherwise.
 
+No recipe holds out a validation slice (`TrainSettings.validation`): holding scans out changes what
+a model learns, so the models kept before the slice existed keep their keys only while it is off.
+`--validation N` holds out N training scans for the training curve; the plan then says so, and
+keys another model.
+
 PointNetVLAD and LPD-Net train on quadruplet tuples (`TrainSettings.quadruplets`, see
 vinebench.train.quadruplets) with their own settings in every recipe. `paper` is their code:
 PointNetVLAD's batches of 2 tuples of a query, 2 positives, 18 negatives and another negative, 20
@@ -121,6 +126,7 @@ class TrainSettings:
     augment: bool = True
     loss: LossOptions = field(default_factory=LossOptions)
     quadruplets: QuadrupletSettings | None = None
+    validation: int | None = None  # training scans held out for the curve (vinebench.train.validation)
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -132,6 +138,9 @@ class TrainSettings:
             raise RecipeError(f"chunk must be positive, not {self.chunk}")
         if self.optimizer not in OPTIMIZERS:
             raise RecipeError(f"optimizer {self.optimizer!r}: use one of {', '.join(OPTIMIZERS)}")
+        if self.validation is not None and self.validation < 2:
+            raise RecipeError(f"validation slice of {self.validation} scans: give at least 2, or "
+                              "none (no slice held out)")
         q = self.quadruplets
         if q is not None and self.batch_size % q.size:
             raise RecipeError(f"batch size {self.batch_size}: give a multiple of {q.size}, the "
@@ -150,8 +159,11 @@ class TrainingPlan:
 
     def to_json(self) -> dict:
         plan = json.loads(json.dumps(asdict(self)))
-        if plan["settings"]["quadruplets"] is None:  # pair training: the key it always had
-            del plan["settings"]["quadruplets"]
+        # Settings that are off leave the plan as it was before they existed, so its hash (and the
+        # model it keys) stays the same: pair training, no validation slice.
+        for name in ("quadruplets", "validation"):
+            if plan["settings"][name] is None:
+                del plan["settings"][name]
         return plan
 
     def hash(self) -> str:
@@ -161,14 +173,35 @@ class TrainingPlan:
         return self.settings.schedule.lr(self.settings.lr, epoch)
 
     def with_overrides(self, epochs: int | None = None, batch_size: int | None = None,
-                       seed: int | None = None) -> TrainingPlan:
-        """The plan with --epochs (milestones stretched to match), --batch-size, --seed."""
+                       seed: int | None = None, validation: int | None = None) -> TrainingPlan:
+        """The plan with --epochs (milestones stretched to match), --batch-size, --seed and
+        --validation (0: no slice held out)."""
         s = self.settings
         if epochs is not None and epochs != s.epochs:
             s = replace(s, epochs=epochs, schedule=s.schedule.stretched(s.epochs, epochs))
         if batch_size is not None:
             s = replace(s, batch_size=batch_size)
+        if validation is not None:
+            s = replace(s, validation=validation or None)
         return replace(self, settings=s, seed=self.seed if seed is None else seed)
+
+    def continued(self, epochs: int) -> TrainingPlan:
+        """The plan run on to `epochs` with its schedule unchanged: its first epochs are this
+        plan's, so a model of this plan continues into one of the longer plan."""
+        if epochs <= self.settings.epochs:
+            raise RecipeError(f"continuing a {self.settings.epochs}-epoch training to {epochs} "
+                              f"epochs: give more than {self.settings.epochs}")
+        return replace(self, settings=replace(self.settings, epochs=epochs))
+
+    def continues(self, other: dict) -> bool:
+        """Whether the plan `other` (as `to_json` gives it) is this plan stopped after fewer
+        epochs, the same in all else."""
+        mine, theirs = self.to_json(), json.loads(json.dumps(other))
+        try:
+            shorter = theirs["settings"].pop("epochs") < mine["settings"].pop("epochs")
+        except (KeyError, TypeError):
+            return False
+        return shorter and mine == theirs
 
 
 @dataclass(frozen=True)

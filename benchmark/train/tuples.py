@@ -17,6 +17,7 @@ import pandas as pd
 from sklearn.neighbors import KDTree
 
 from vinebench.errors import VinebenchError
+from vinebench.protocols.base import RUN_COLUMNS
 
 
 class NoPositivesError(VinebenchError):
@@ -40,6 +41,21 @@ class TrainingSet:
     radii: tuple[float, float]
     positives: tuple[np.ndarray, ...]
     non_negatives: tuple[np.ndarray, ...]
+    runs: np.ndarray | None = None   # each scan's run label (not hashed: the scans decide the model)
+    positive_radius: float = 5.0     # the split's evaluation radius, for a validation slice
+
+    def subset(self, items: np.ndarray) -> TrainingSet:
+        """The training set of the items `items` alone (their tuples recomputed among them)."""
+        items = np.asarray(items, dtype=np.int64)
+        xy = self.xy[items]
+        pos_r, non_neg_r = self.radii
+        return TrainingSet(
+            label=self.label, dataset=self.dataset, scan_ids=self.scan_ids[items],
+            store_rows=self.store_rows[items], shas=self.shas[items], xy=xy, radii=self.radii,
+            positives=neighbours(xy, pos_r, include_self=False),
+            non_negatives=neighbours(xy, non_neg_r, include_self=True),
+            runs=None if self.runs is None else self.runs[items],
+            positive_radius=self.positive_radius)
 
     def __len__(self) -> int:
         return len(self.scan_ids)
@@ -114,4 +130,7 @@ def training_set(store, table: pd.DataFrame, split, where: str = "") -> Training
     return TrainingSet(
         label=split.label, dataset=str(store.dataset), scan_ids=ids, store_rows=store_rows,
         shas=sub["sha"].to_numpy(), xy=xy, radii=(pos_r, non_neg_r), positives=positives,
-        non_negatives=neighbours(xy, non_neg_r, include_self=True))
+        non_negatives=neighbours(xy, non_neg_r, include_self=True),
+        runs=np.array(["/".join(str(v) for v in key) for key in
+                       sub[RUN_COLUMNS].itertuples(index=False, name=None)], dtype=object),
+        positive_radius=float(split.positive_radius))
