@@ -214,15 +214,21 @@ def record_tag(cell: Cell, opts: RunOptions) -> str:
     `-epochs<N>` for a training continued to N epochs. Empty for the recipe's own training."""
     if not cell.entry.meta.learned or opts.weights is not None:
         return ""
+    return tag_of(opts.train_seed, opts.recipe, opts.device,
+                  opts.epochs if opts.continued else None)
+
+
+def tag_of(train_seed: int | None, recipe_name: str, device: str | None,
+           continued_epochs: int | None) -> str:
+    """The `record_tag` of a learned method's training (recipe 'auto' resolved on `device`)."""
     from vinebench.nn.runtime import resolve_device
     from vinebench.train.recipes import recipe
 
     tag = ""
-    seed = recipe(opts.recipe, resolve_device(opts.device).type).seed
-    if opts.train_seed is not None and opts.train_seed != seed:
-        tag += f"-seed{opts.train_seed}"
-    if opts.continued and opts.epochs is not None:
-        tag += f"-epochs{opts.epochs}"
+    if train_seed is not None and train_seed != recipe(recipe_name, resolve_device(device).type).seed:
+        tag += f"-seed{train_seed}"
+    if continued_epochs is not None:
+        tag += f"-epochs{continued_epochs}"
     return tag
 
 

@@ -24,6 +24,37 @@ class CellOutcome:
     detail: str = ""
     record: dict | None = None
     path: Path | None = None
+    variant: str = ""  # "seed S" or "N epochs" for a suite's other seeds or budgets
+
+
+def cell_variants(suite, spec: str, training: dict | None) -> list[tuple[str, dict]]:
+    """The runs of one cell of `suite`: (label, RunOptions fields) for each training seed and
+    budget it declares (one run, with no fields, when it declares none). A suite that declares
+    them refuses the options that would contradict them."""
+    training = training or {}
+    if suite.seeds and training.get("train_seed") is not None:
+        raise VinebenchError(f"suite {suite.name} trains with seeds "
+                             f"{', '.join(map(str, suite.seeds))}: leave out --seed")
+    if suite.budgets and training.get("epochs") is not None:
+        raise VinebenchError(f"suite {suite.name} sets the epochs itself (budgets "
+                             f"{', '.join(f'{b}x' for b in suite.budgets)}): leave out --epochs")
+    runs: list[tuple[str, dict]] = [("", {})]
+    if suite.seeds:
+        runs = [(f"seed {s}", {"train_seed": s}) for s in suite.seeds]
+    if suite.budgets:
+        epochs = recipe_epochs(spec, training.get("recipe", "auto"))
+        runs = [(" ".join(filter(None, (label, f"{b * epochs} epochs"))),
+                 {**fields, **({"epochs": b * epochs, "continued": True} if b > 1 else {})})
+                for label, fields in runs for b in suite.budgets]
+    return runs
+
+
+def recipe_epochs(spec: str, recipe: str) -> int:
+    """The epochs of `spec` under `recipe` ('auto' resolved on this machine's device)."""
+    from vinebench.nn.runtime import resolve_device
+    from vinebench.train.cells import plan_for
+
+    return plan_for(spec, recipe, resolve_device(None).type).settings.epochs
 
 
 def get_suite(name: str):
@@ -108,21 +139,24 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
     label = f"suite {name}" + (f" shard {shard}" if shard else "")
     with progress_bar(len(cells), label, quiet, unit="cell") as advance:
         for spec, proto in cells:
-            try:
-                reason = why_missing(spec)
-                if reason is not None:
-                    outcomes.append(CellOutcome(spec, proto, "missing", reason))
-                else:
-                    learned = method_entry(parse_method_spec(spec)[0]).meta.learned
+            reason = why_missing(spec)
+            if reason is not None:
+                outcomes.append(CellOutcome(spec, proto, "missing", reason))
+                advance(1)
+                continue
+            learned = method_entry(parse_method_spec(spec)[0]).meta.learned
+            for variant, fields in (cell_variants(suite, spec, training) if learned else [("", {})]):
+                try:
                     res = run(RunOptions(method=spec, protocol=proto, data=stores.get(datasets[proto]),
                                          out=out, seed=seed, preset=preset, overwrite=overwrite,
-                                         quiet=True, **((training or {}) if learned else {})))
+                                         quiet=True, **({**(training or {}), **fields} if learned else {})))
                     outcomes.append(CellOutcome(spec, proto, "reused" if res.reused else "done",
-                                                record=res.record, path=res.path))
-            except UntrainableError as exc:
-                outcomes.append(CellOutcome(spec, proto, "missing", str(exc).split(":")[0]))
-            except VinebenchError as exc:
-                outcomes.append(CellOutcome(spec, proto, "failed", str(exc)))
+                                                record=res.record, path=res.path, variant=variant))
+                except UntrainableError as exc:
+                    outcomes.append(CellOutcome(spec, proto, "missing", str(exc).split(":")[0],
+                                                variant=variant))
+                except VinebenchError as exc:
+                    outcomes.append(CellOutcome(spec, proto, "failed", str(exc), variant=variant))
             advance(1)
     return outcomes
 
@@ -135,6 +169,7 @@ class CellState:
     path: Path
     record: dict | None = None
     detail: str = ""
+    variant: str = ""
 
 
 def suite_status(name: str, out: Path) -> list[CellState]:
@@ -143,16 +178,25 @@ def suite_status(name: str, out: Path) -> list[CellState]:
     from vinebench import results
     from vinebench.errors import RecordError
 
+    from vinebench.runner import tag_of
+
+    suite = get_suite(name)
     states = []
-    for spec, proto in get_suite(name).cells():
-        path = results.record_path(out, protocol(proto).dataset, proto, spec)
-        if results.running(path):
-            states.append(CellState(spec, proto, "running", path))
-        elif not path.exists():
-            states.append(CellState(spec, proto, "missing", path))
-        else:
-            try:
-                states.append(CellState(spec, proto, "done", path, results.load(path)))
-            except RecordError as exc:
-                states.append(CellState(spec, proto, "missing", path, detail=str(exc)))
+    for spec, proto in suite.cells():
+        learned = why_missing(spec) is None and method_entry(parse_method_spec(spec)[0]).meta.learned
+        for variant, fields in (cell_variants(suite, spec, None) if learned else [("", {})]):
+            tag = tag_of(fields.get("train_seed"), "auto", None,
+                         fields.get("epochs") if fields.get("continued") else None)
+            path = results.record_path(out, protocol(proto).dataset, proto, spec + tag)
+            if results.running(path):
+                states.append(CellState(spec, proto, "running", path, variant=variant))
+            elif not path.exists():
+                states.append(CellState(spec, proto, "missing", path, variant=variant))
+            else:
+                try:
+                    states.append(CellState(spec, proto, "done", path, results.load(path),
+                                            variant=variant))
+                except RecordError as exc:
+                    states.append(CellState(spec, proto, "missing", path, detail=str(exc),
+                                            variant=variant))
     return states

@@ -1,4 +1,10 @@
-"""Suites: named grids of (method variant x protocol) that regenerate one paper table each."""
+"""Suites: named grids of (method variant x protocol) that regenerate one paper table each.
+
+A suite may also run each cell with several training seeds (`seeds`: the records of other seeds
+than the recipe's sit beside the cell's, `<method>-seed<S>.json`) or at several training budgets
+(`budgets`: multiples of the recipe's epochs; 1 is the cell's own record, k > 1 continues the
+recipe's schedule to k times its epochs, `<method>-epochs<N>.json`).
+"""
 
 from __future__ import annotations
 
@@ -12,10 +18,14 @@ class Suite:
     paper_table: str
     methods: tuple[str, ...]
     protocols: tuple[str, ...]
+    seeds: tuple[int, ...] = ()    # training seeds (empty: the recipe's, or the command's --seed)
+    budgets: tuple[int, ...] = ()  # multiples of the recipe's epochs (empty: the recipe's)
 
     def cells(self) -> list[tuple[str, str]]:
         return [(m, p) for p in self.protocols for m in self.methods]
 
+
+HEADLINE = ("minkunext_vine", "minkunext")
 
 SUITES: dict[str, Suite] = {s.name: s for s in (
     Suite("paper_backbones", "the seven LPR pipelines on the three zone-based protocols",
@@ -33,4 +43,13 @@ SUITES: dict[str, Suite] = {s.name: s for s in (
           "table_seasons_months.csv", ("minkunext_vine",), ("tempo_livox_months",)),
     Suite("paper_packages", "MinkUNeXt-VINE on the Early / Mid / Late packages (3 x 3)",
           "table_seasons_packages.csv", ("minkunext_vine",), ("tempo_livox_packages",)),
+    Suite("paper_prefixes", "MinkUNeXt-VINE's Matryoshka prefixes (64, 128, 192 of one descriptor), "
+          "trained on February, run2 held out in February, May and the last June",
+          "table_dimensionality.csv", ("minkunext_vine",), ("tempo_livox_run2_months",)),
+    Suite("seed_spread", "the headline pair with three training seeds each (42 is the backbone "
+          "cell's)", "table_backbones.csv", HEADLINE, ("blt_zones", "tempo_livox_zones"),
+          seeds=(42, 7, 1234)),
+    Suite("budget_blt", "the headline pair on BLT at 1, 2 and 4 times the recipe's epochs, each "
+          "continued from the shorter one", "table_backbones.csv", HEADLINE, ("blt_zones",),
+          budgets=(1, 2, 4)),
 )}

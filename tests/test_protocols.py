@@ -166,7 +166,9 @@ def test_paper_suites_cover_the_paper_tables():
     from vinebench.registry import protocols
 
     assert set(SUITES) == {"paper_backbones", "paper_dimensionality", "paper_design", "paper_months",
-                           "paper_packages"}
+                           "paper_packages", "paper_prefixes", "seed_spread", "budget_blt"}
+    assert SUITES["paper_prefixes"].cells() == [("minkunext_vine", "tempo_livox_run2_months")]
+    assert SUITES["seed_spread"].seeds[0] == 42 and len(set(SUITES["seed_spread"].seeds)) == 3
     assert len(SUITES["paper_backbones"].cells()) == 21 and len(SUITES["paper_design"].cells()) == 9
     assert len(SUITES["paper_dimensionality"].methods) == 7
     for suite in SUITES.values():

@@ -65,7 +65,8 @@ def run_main(args) -> int:
     for o in outcomes:
         rec = o.record or {}
         r = rec.get("recall_at")
-        rows.append({"method": o.method, "protocol": o.protocol, "status": o.status,
+        rows.append({"method": o.method, "protocol": o.protocol, "training": o.variant or "-",
+                     "status": o.status,
                      "R@1": r[0] if r else None, "R@1%": rec.get("recall_at_1pct"),
                      "detail": o.detail or (str(o.path) if o.path else "")})
     print(tabulate(rows, headers="keys", floatfmt=".2f", missingval="-"))
@@ -83,9 +84,10 @@ def status_main(args) -> int:
     rows = []
     for c in states:
         r = (c.record or {}).get("recall_at")
-        rows.append({"method": c.method, "protocol": c.protocol, "state": c.state,
+        rows.append({"method": c.method, "protocol": c.protocol, "training": c.variant or "-",
+                     "state": c.state,
                      "R@1": r[0] if r else None, "record": c.detail or str(c.path)})
     print(tabulate(rows, headers="keys", floatfmt=".2f", missingval="-"))
     counts = {s: sum(c.state == s for c in states) for s in ("done", "running", "missing")}
-    print(", ".join(f"{n} {s}" for s, n in counts.items()) + f" of {len(states)} cells in {args.out}")
+    print(", ".join(f"{n} {s}" for s, n in counts.items()) + f" of {len(states)} records in {args.out}")
     return 0
