@@ -15,7 +15,7 @@ from pathlib import Path
 
 from vinebench.atomic import atomic_write_bytes, atomic_write_text, check_writable
 from vinebench.errors import VinebenchError, unknown_name
-from vinebench.report import FORMATS, PARTS, paper
+from vinebench.report import FORMATS, PARTS, budget, paper, seeds
 from vinebench.report import figures as figs
 from vinebench.report.figures import Figure
 from vinebench.report.inputs import Inputs, collect
@@ -62,7 +62,8 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
     out = check_writable(Path(out), "--out")
     inputs = collect([Path(f) for f in folders])
     report = Report(inputs)
-    tables = [TABLES[name](inputs, ci) for name in TABLES if name in parts]
+    studies = {**TABLES, "seeds": seeds.seeds, "budget": budget.budget}
+    tables = [studies[name](inputs, ci) for name in PARTS if name in studies and name in parts]
     figures = _figures(inputs, parts) if set(formats) & set(FIGURE_FORMATS) else {}
 
     def write(rel: str, data: str | bytes) -> None:
@@ -145,6 +146,8 @@ def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
             title = f"Recall@N of the design choices on {', '.join(suite.protocols)}"
             out.setdefault("design", []).append(
                 Figure("curves-design", title, figs.draw(figs.recall_curves, title, entries)))
+    if "budget" in parts:
+        out["budget"] = budget.figures(inputs)
     if "latency" in parts and inputs.latency:
         out.setdefault("latency", []).append(
             Figure("latency", "Embedding latency versus points per cloud",
