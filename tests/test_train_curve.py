@@ -130,3 +130,16 @@ def test_resume_with_more_epochs_picks_the_continuation_or_the_interrupted_run(s
     assert resume_plan(method, data, stretched, continued, models) is continued
     ckpt.save(models.checkpoint(model_key(method, data, stretched)), {"identity": {}})
     assert resume_plan(method, data, stretched, continued, models) is stretched
+
+
+def test_a_kept_model_without_its_state_is_trained_again_from_the_start(store, tmp_path):
+    data = only_set(store)
+    models = ModelStore(tmp_path / "models")
+    first = train(trainable_method("minkloc3dv2", "cpu"), store, data, smoke(1), models=models,
+                  **QUIET)
+    (first.folder / STATE_FILE).unlink()  # as a model published before states were kept
+    lines = []
+    longer = train(trainable_method("minkloc3dv2", "cpu"), store, data, smoke(1).continued(2),
+                   models=models, quiet=True, say=lines.append)
+    assert "has no state.pth" in lines[0] and "continued_from" not in longer.record
+    assert [p["clouds"] for p in longer.record["curve"][:2]] == [p["clouds"] for p in first.record["curve"]]

@@ -85,6 +85,10 @@ def _train(method: Trainable, store: DatasetStore, data: TrainingSet, plan: Trai
             say(f"continuing the {start.epochs}-epoch model {start.folder} to "
                 f"{plan.settings.epochs} epochs, into {models.folder(key)}")
         else:
+            older = [m for m in models.siblings(key) if plan.continues(m.record.get("plan"))]
+            if older:
+                say(f"the kept shorter model {older[0].folder} has no {STATE_FILE} (it predates "
+                    "them): training from the first epoch, which ends as continuing it would")
             say(f"training {plan.method} into {models.folder(key)}")
     run = _Run(method, store, data, plan, models, key, identity, group, quiet, say)
     if start is not None:
