@@ -143,3 +143,28 @@ def test_a_kept_model_without_its_state_is_trained_again_from_the_start(store, t
                    models=models, quiet=True, say=lines.append)
     assert "has no state.pth" in lines[0] and "continued_from" not in longer.record
     assert [p["clouds"] for p in longer.record["curve"][:2]] == [p["clouds"] for p in first.record["curve"]]
+
+
+def test_a_training_with_a_slice_stopped_after_an_epoch_resumes_to_the_same_model(
+        store, tmp_path, monkeypatch):
+    data, plan = only_set(store), smoke(2, validation=6)
+    whole = train(trainable_method("minkloc3dv2", "cpu"), store, data, plan,
+                  models=ModelStore(tmp_path / "whole"), **QUIET)
+    real_save = ckpt.save
+
+    def save_then_stop(path, state):
+        real_save(path, state)
+        if path.name == "checkpoint.pth":
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(ckpt, "save", save_then_stop)
+    models = ModelStore(tmp_path / "stopped")
+    with pytest.raises(KeyboardInterrupt):
+        train(trainable_method("minkloc3dv2", "cpu"), store, data, plan, models=models, **QUIET)
+    monkeypatch.setattr(ckpt, "save", real_save)
+    assert models.checkpoint(model_key(trainable_method("minkloc3dv2", "cpu"), data, plan)).exists()
+    resumed = train(trainable_method("minkloc3dv2", "cpu"), store, data, plan, models=models,
+                    resume=True, **QUIET)
+    assert resumed.sha256 == whole.sha256
+    drop = lambda curve: [{k: v for k, v in p.items() if k != "seconds"} for p in curve]  # noqa: E731
+    assert drop(resumed.record["curve"]) == drop(whole.record["curve"])
