@@ -168,3 +168,20 @@ def test_a_training_with_a_slice_stopped_after_an_epoch_resumes_to_the_same_mode
     assert resumed.sha256 == whole.sha256
     drop = lambda curve: [{k: v for k, v in p.items() if k != "seconds"} for p in curve]  # noqa: E731
     assert drop(resumed.record["curve"]) == drop(whole.record["curve"])
+
+
+def test_vinebench_train_prints_the_curve_and_refuses_a_bad_slice(store, tmp_path, capsys):
+    from vinebench.cli import main
+
+    args = ["train", "--method", "minkloc3dv2", "--protocol", PROTOCOL, "--data", str(store.root),
+            "--recipe", "smoke", "--batch-size", "8", "--epochs", "1", "--out", str(tmp_path / "m"),
+            "--quiet"]
+    assert main([*args, "--validation", "6"]) == 0
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if "val R@1%" in line)
+    assert header.split() == ["clouds", "steps", "loss", "val", "R@1", "val", "R@1%", "seconds"]
+    assert main([*args, "--validation", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "validation slice of 1 scans: give at least 2" in err and err.count("\n") == 1
+    assert main([*args, "--validation", "1000"]) == 2
+    assert "hold out at most half" in capsys.readouterr().err
