@@ -65,6 +65,8 @@ class RunOptions:
     epochs: int | None = None
     batch_size: int | None = None
     train_seed: int | None = None    # None: the recipe's seed
+    validation: int | None = None    # training scans held out for the training curve
+    continued: bool = False          # --epochs continues the recipe's schedule (a budget study)
     models: Path | None = None       # the model store (default: <cache folder>/models)
     train_missing: bool = True       # False (--models DIR): a model must be in `models` already
     say: Callable[[str], None] = print  # where the run says that it trains, and which model it uses
@@ -93,7 +95,8 @@ def run(opts: RunOptions) -> RunOutcome:
     record, save. Everything that can be checked without the data is checked first."""
     started = time.perf_counter()
     cell = resolve(opts)
-    path = results.record_path(opts.out, cell.protocol.dataset, cell.protocol.name, opts.method)
+    path = results.record_path(opts.out, cell.protocol.dataset, cell.protocol.name,
+                               opts.method + record_tag(cell, opts))
     with results.writing(path):
         return _run_cell(cell, path, opts, started)
 
@@ -208,6 +211,30 @@ def resolve(opts: RunOptions) -> Cell:
     return Cell(name, variant, opts.method, entry, config, protocol)
 
 
+def record_tag(cell: Cell, opts: RunOptions) -> str:
+    """What a record's file name adds to the method spec so that the records of one cell trained
+    otherwise sit side by side: `-seed<S>` for a training seed other than the recipe's, and
+    `-epochs<N>` for a training continued to N epochs. Empty for the recipe's own training."""
+    if not cell.entry.meta.learned or opts.weights is not None:
+        return ""
+    return tag_of(opts.train_seed, opts.recipe, opts.device,
+                  opts.epochs if opts.continued else None)
+
+
+def tag_of(train_seed: int | None, recipe_name: str, device: str | None,
+           continued_epochs: int | None) -> str:
+    """The `record_tag` of a learned method's training (recipe 'auto' resolved on `device`)."""
+    from vinebench.nn.runtime import resolve_device
+    from vinebench.train.recipes import recipe
+
+    tag = ""
+    if train_seed is not None and train_seed != recipe(recipe_name, resolve_device(device).type).seed:
+        tag += f"-seed{train_seed}"
+    if continued_epochs is not None:
+        tag += f"-epochs{continued_epochs}"
+    return tag
+
+
 def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
     if store.dataset != protocol.dataset:
         raise VinebenchError(f"protocol {protocol.name!r} is for dataset {protocol.dataset!r}, but "
@@ -217,6 +244,7 @@ def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
 def _check_training_options(entry: MethodEntry, opts: RunOptions) -> None:
     given = [flag for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
                                       ("--epochs", opts.epochs), ("--batch-size", opts.batch_size),
+                                      ("--validation", opts.validation),
                                       ("--models", None if opts.train_missing else opts.models))
              if value is not None]
     if given and not entry.meta.learned:
@@ -227,6 +255,12 @@ def _check_training_options(entry: MethodEntry, opts: RunOptions) -> None:
         raise VinebenchError(f"{given[0]} {does}, but --weights gives one: leave out "
                              f"{given[0]} or --weights")
     check_training_values(opts.recipe, opts.epochs, opts.batch_size)
+    if any(flag != "--models" for flag in given):  # the plan they make, before any data is read
+        from vinebench.nn.runtime import resolve_device
+        from vinebench.train.cells import plan_for
+
+        plan_for(opts.method, opts.recipe, resolve_device(opts.device).type, opts.epochs,
+                 opts.batch_size, opts.train_seed, opts.validation, opts.continued)
 
 
 def check_training_values(recipe: str = "auto", epochs: int | None = None,
@@ -260,7 +294,7 @@ def training_plan(cell: Cell, method: Method, opts: RunOptions) -> TrainingPlan 
     from vinebench.train.cells import plan_for
 
     return plan_for(cell.spec, opts.recipe, method.device.type, opts.epochs, opts.batch_size,
-                    opts.train_seed)
+                    opts.train_seed, opts.validation, opts.continued)
 
 
 def train_needed(method: Method, plan: TrainingPlan | None, store: DatasetStore, table, splits,
@@ -287,10 +321,12 @@ def train_command(opts: RunOptions) -> str:
         words += ["--preset", opts.preset.name]
     for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
                         ("--epochs", opts.epochs), ("--batch-size", opts.batch_size),
-                        ("--seed", opts.train_seed), ("--device", opts.device),
-                        ("--models", opts.models)):
+                        ("--seed", opts.train_seed), ("--validation", opts.validation),
+                        ("--device", opts.device), ("--models", opts.models)):
         if value is not None:
             words += [flag, str(value)]
+    if opts.continued:  # a longer budget continues the recipe's model, as `train --resume` does
+        words.append("--resume")
     return shlex.join(words)
 
 
@@ -315,13 +351,27 @@ def training_doc(trained: Trained | None, splits) -> dict | None:
     folder inside the model store (`<cache folder>/models` or `--models`), never a machine's path."""
     if trained is None:
         return None
-    return {"recipe": trained.plan.recipe, "seed": trained.plan.seed,
-            "plan": trained.plan.to_json(), "plan_hash": trained.plan.hash(),
-            "models": [{"cells": [splits[i].label for i in m.splits],
-                        "sha256": m.model.sha256, "key": m.model.key.digest,
-                        "split_hash": m.model.key.split_hash, "folder": m.model.key.folder,
-                        "train_seconds": m.model.record.get("train_seconds")}
-                       for m in trained.models]}
+    from vinebench.train.trainer import clouds_seen, curve_of
+    from vinebench.train.validation import RULE
+
+    models = [{"cells": [splits[i].label for i in m.splits],
+               "sha256": m.model.sha256, "key": m.model.key.digest,
+               "split_hash": m.model.key.split_hash, "folder": m.model.key.folder,
+               "train_seconds": m.model.record.get("train_seconds"),
+               "curve": curve_of(m.model.record),
+               "clouds_seen": clouds_seen(m.model.record.get("history") or []),
+               **{k: m.model.record[k] for k in ("validation", "continued_from")
+                  if k in m.model.record}}
+              for m in trained.models]
+    doc = {"recipe": trained.plan.recipe, "seed": trained.plan.seed,
+           "plan": trained.plan.to_json(), "plan_hash": trained.plan.hash(),
+           "clouds_seen": sum(m["clouds_seen"] for m in models),
+           "validation": ({"scans": trained.plan.settings.validation, "rule": RULE}
+                          if trained.plan.settings.validation else None),
+           "models": models}
+    if len(models) == 1:  # one model: its curve is the record's (several: each model's own)
+        doc["curve"] = models[0]["curve"]
+    return doc
 
 
 def record_inputs(cell: Cell, method: Method, store: DatasetStore,
@@ -520,7 +570,8 @@ def _descriptor_override(entry: MethodEntry, opts: RunOptions) -> dict:
         return {}
     if opts.descriptors is None:
         raise VinebenchError(f"method {name!r} needs --descriptors FILE: one descriptor per scan in "
-                             "a .npy, .npz or .h5 file (README, 'Descriptors computed elsewhere')")
+                             "a .npy, .npz or .h5 file (docs/interop.md, 'Descriptors computed "
+                             "elsewhere')")
     if opts.similarity not in SIMILARITIES:
         given_as = "" if opts.similarity is None else f", not {opts.similarity!r}"
         raise VinebenchError(f"method {name!r} needs --similarity {' or '.join(SIMILARITIES)}"

@@ -28,16 +28,24 @@ def add_training_options(p) -> None:
                         "CUDA, cpu otherwise), paper, cpu or smoke (default: %(default)s)")
     p.add_argument("--epochs", type=int, help="training epochs (the recipe's milestones follow)")
     p.add_argument("--batch-size", type=int, help="training batch size (an even number >= 4)")
+    add_validation_option(p)
     p.add_argument("--models", type=Path, metavar="DIR",
                    help="model store of `vinebench train --models DIR`: use the model trained there "
                         "for the cell (same method, recipe, seed and training scans), never train "
                         "one (default: <cache folder>/models, where a missing model is trained)")
 
 
+def add_validation_option(p) -> None:
+    p.add_argument("--validation", type=int, metavar="N",
+                   help="hold N training scans out of training and score the network on them "
+                        "before the first epoch and after each (the training curve); a plan with "
+                        "a slice keys another model (default: none held out)")
+
+
 def training_options(args) -> dict:
     """The RunOptions fields of the training options (--seed seeds the training when given)."""
     return {"recipe": args.recipe, "epochs": args.epochs, "batch_size": args.batch_size,
-            "train_seed": args.seed, "models": args.models,
+            "train_seed": args.seed, "validation": args.validation, "models": args.models,
             "train_missing": args.models is None}
 
 
