@@ -38,3 +38,31 @@ def test_a_quiet_bar_writes_nothing(monkeypatch):
         bar.update(2)
     assert stream.getvalue() == ""
 
+
+
+def test_a_bar_into_a_log_is_redrawn_while_nothing_advances(monkeypatch):
+    """A step of minutes (a twin's campaign, an epoch) still writes its elapsed time to a log."""
+    import time
+
+    stream = Stream(False)
+    monkeypatch.setattr(sys, "stderr", stream)
+    monkeypatch.setattr(progress, "REDRAW_LOG", 0.02)
+    with progress.progress_bar(4, "simulating", unit="campaign") as advance:
+        advance(1)
+        deadline = time.monotonic() + 30
+        while stream.getvalue().count("simulating") < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        frames = stream.getvalue().count("simulating")
+    assert frames >= 4 and "1/4" in stream.getvalue()
+    after = stream.getvalue()
+    time.sleep(0.1)
+    assert stream.getvalue() == after  # the redraws stop with the bar
+
+
+def test_a_bar_on_a_terminal_or_quiet_starts_no_redraw_thread(monkeypatch):
+    import threading
+
+    for tty, quiet in ((True, False), (False, True)):
+        monkeypatch.setattr(sys, "stderr", Stream(tty))
+        with progress.progress_bar(2, "embedding", quiet=quiet):
+            assert not any(t.name == "progress-heartbeat" for t in threading.enumerate())

@@ -7,6 +7,7 @@ whole tiny twins, built twice for determinism and timed, are in the slow tests.
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from pathlib import Path
@@ -40,6 +41,7 @@ def blt_twin(tmp_path_factory):
     return out, generate("blt", out, "tiny", 0, quiet=True, only=BLT_ONLY)
 
 
+@pytest.mark.integration
 def test_tempo_twin_store_structure(tempo_twin):
     from vinebench.sites import TEMPO_ZONE_CENTRES, TEMPO_ZONE_HALF_WIDTH
 
@@ -75,6 +77,7 @@ def test_tempo_twin_store_structure(tempo_twin):
     assert np.linalg.norm(c[:, :3], axis=1).max() < 71
 
 
+@pytest.mark.integration
 def test_tempo_bags_have_the_real_layout(tempo_twin):
     from rosbags.rosbag2 import Reader
 
@@ -147,6 +150,7 @@ def test_presets_set_each_sensors_resolution(tmp_path, monkeypatch):
     assert widths and max(widths) <= 16 * 900             # the VLP-16's 0.4-degree mode
 
 
+@pytest.mark.integration
 def test_blt_twin_ros1_bags_and_store(blt_twin):
     from rosbags.rosbag1 import Reader
 
@@ -174,6 +178,7 @@ def test_blt_twin_ros1_bags_and_store(blt_twin):
     assert set(t["month"]) == {3, 6}
 
 
+@pytest.mark.integration
 def test_zone_protocols_run_on_the_twin(tempo_twin, blt_twin, tmp_path):
     from vinebench.eval.groundtruth import true_matches
     from vinebench.eval.metrics import needed_k, pair_metrics, summarise
@@ -206,6 +211,7 @@ def test_zone_protocols_run_on_the_twin(tempo_twin, blt_twin, tmp_path):
         assert s.queries_evaluated > 20 and 0 < s.recall_at[0] <= 100
 
 
+@pytest.mark.integration
 def test_same_seed_same_scans_other_seed_other_scans(tempo_twin, tmp_path):
     from vinebench.synth import generate
 
@@ -306,6 +312,31 @@ def test_interrupted_build_leaves_nothing_used(monkeypatch, isolated_cache):
     (base / f".{key}.build-dead" / "half.mcap").write_bytes(b"x")
     build.default_store("blt", "tiny", 5)
     assert not (base / f".{key}.build-dead").exists()
+
+
+def test_a_build_into_a_log_says_so_and_shows_its_progress(monkeypatch, isolated_cache):
+    """Under nohup, a batch job or CI (stderr a file) the notice is written and the build's bar
+    is not silenced: it writes a line every 30 s there (vinebench.progress)."""
+    import io
+
+    from vinebench.synth import build
+
+    class Log(io.StringIO):
+        def isatty(self) -> bool:
+            return False
+
+    calls: list = []
+    fake = _fake(calls)
+    quiet_given: list = []
+    monkeypatch.setattr(build, "build",
+                        lambda *a, **kw: quiet_given.append(kw.get("quiet", False)) or fake(*a, **kw))
+    log = Log()
+    monkeypatch.setattr(sys, "stderr", log)
+    build.default_store("blt", "tiny", 2)
+    assert quiet_given == [False]
+    target = isolated_cache / "synth" / build.cache_key("blt", PRESETS["tiny"], 2)
+    assert (f"vinebench: building the synthetic blt twin (preset tiny, seed 2) into {target}; "
+            "this happens once") in log.getvalue()
 
 
 def test_concurrent_callers_build_once(monkeypatch, isolated_cache):
