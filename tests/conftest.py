@@ -12,6 +12,18 @@ from vinebench.data.store_write import RunData, write_store
 from vinebench.sites import TEMPO_ZONE_CENTRES
 
 
+@pytest.hookimpl(tryfirst=True)  # before -m selects: the added markers count there
+def pytest_collection_modifyitems(config, items):
+    """A slow test is also an integration test, and runs only when the -m expression names
+    `slow`: `pytest` and `pytest -m "not integration"` both leave it out."""
+    slow = [item for item in items if item.get_closest_marker("slow")]
+    for item in slow:
+        item.add_marker(pytest.mark.integration)
+    if "slow" not in (config.getoption("markexpr") or "") and slow:
+        config.hook.pytest_deselected(items=slow)
+        items[:] = [item for item in items if not item.get_closest_marker("slow")]
+
+
 @pytest.fixture(autouse=True)
 def isolated_cache(tmp_path_factory, monkeypatch) -> Path:
     cache = tmp_path_factory.mktemp("cache")

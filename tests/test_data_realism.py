@@ -219,6 +219,7 @@ def june_twin(tmp_path_factory):
     return generate("tempo-vine", out, "tiny", 0, quiet=True, only=(4,), workers=1)
 
 
+@pytest.mark.integration
 def test_realism_command_on_a_tiny_twin(june_twin, capsys):
     from vinebench.synth.realism import ray_heights
 

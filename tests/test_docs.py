@@ -21,14 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Documented ahead of their code: (vinebench command words, flag; "" the command itself), and
 # ("pytest -m", marker).
-PENDING_FLAGS = {
-    ("train", "--models"),
-    ("run", "--models"),
-    ("suite run", "--models"),
-    ("models list", ""),
-    ("models list", "--models"),
-    ("pytest -m", "integration"),
-}
+PENDING_FLAGS: set[tuple[str, str]] = set()
 _MARKERS = "pytest -m"  # the command words of a pending marker
 
 _FENCE = re.compile(r"^\s*(```|~~~)")

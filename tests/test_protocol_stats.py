@@ -15,6 +15,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import pytest
+
 
 PINNED = Path(__file__).parent / "data" / "protocol_stats_tiny.json"
 
@@ -49,6 +51,7 @@ def tiny_twins(root: Path) -> dict:
     return {dataset: generate(dataset, root / dataset, "tiny", 0, quiet=True) for dataset in ("tempo-vine", "blt")}
 
 
+@pytest.mark.integration
 def test_catalogue_splits_of_the_tiny_twins_are_pinned(tiny_twins_cache, monkeypatch):
     from vinebench.synth import default_store
 

@@ -25,11 +25,13 @@ REPO = Path(__file__).resolve().parent.parent
 CELL = GridCell("scan_context", "tempo_livox_zones")
 
 
+@pytest.mark.integration
 def test_committed_records_hold_the_invariants():
     problems = check_folder(REPO / "results", {REPO / "results/regression": check.UPDATE})
     assert problems == [], "\n".join(map(str, problems))
 
 
+@pytest.mark.integration
 def test_the_regression_grid_matches_its_baselines(tiny_twins_cache, monkeypatch):
     monkeypatch.setenv("VINEBENCH_CACHE", str(tiny_twins_cache))
     res = check.run_check(REPO / "results", quiet=True)

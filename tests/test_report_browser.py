@@ -9,6 +9,8 @@ import pytest
 
 from report_tools import need
 
+pytestmark = pytest.mark.integration
+
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync",
                   "--window-size=1400,1000")

@@ -80,6 +80,7 @@ def test_the_page_opens_from_disk_without_network(sample_report):
     assert page.count('<section class="record" id="rec-') == 10
 
 
+@pytest.mark.integration
 def test_every_table_compiles_with_pdflatex(sample_report, tmp_path):
     (pdflatex,) = need("pdflatex")
     inputs = sorted((sample_report / "tables").glob("*.tex")) + [sample_report / "leaderboard.tex"]

@@ -41,6 +41,7 @@ def test_cells_sharing_a_model_stay_in_one_slice_and_slices_are_balanced():
         assert all(part == sorted(part, key=cells.index) for part in parts)
 
 
+@pytest.mark.integration
 def test_a_learned_method_on_protocols_sharing_a_training_set_is_one_group(tiny_twins_cache, monkeypatch):
     """tempo_livox_run2 and tempo_livox_run2_months train on the same February scans: a network's
     cells on both would train one model, so they share a shard; Scan Context trains nothing."""
@@ -81,6 +82,7 @@ def vinebench(script: Path, *args: str, cache: Path) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
+@pytest.mark.integration
 def test_two_processes_run_the_shards_of_a_suite_into_one_folder(tiny_twins_cache, tmp_path, monkeypatch):
     from vinebench.protocols import suites
     from vinebench.suite import suite_status
@@ -119,6 +121,7 @@ def test_two_processes_run_the_shards_of_a_suite_into_one_folder(tiny_twins_cach
     assert [s.state for s in suite_status("mini", out)][:2] == ["missing", "done"]
 
 
+@pytest.mark.integration
 def test_two_processes_training_one_model_train_it_once(tmp_path):
     """Two runs of a learned cell into separate folders but one model store: the second waits for
     the first's training and uses its model."""

@@ -10,7 +10,7 @@ from vinebench.suite import cell_variants, run_suite, suite_status
 
 from trainfixtures import line_store
 
-pytestmark = pytest.mark.usefixtures("torch_one_thread")
+pytestmark = [pytest.mark.usefixtures("torch_one_thread"), pytest.mark.integration]
 FOLDER = "tempo-vine/tempo_livox_zones"
 
 

@@ -121,6 +121,7 @@ def test_tempo_bags_have_the_real_layout(tempo_twin):
     assert all(f.position_covariance_type == 2 for f in fixes)
 
 
+@pytest.mark.integration
 def test_presets_set_each_sensors_resolution(tmp_path, monkeypatch):
     from dataclasses import replace
 

@@ -11,6 +11,7 @@ from vinebench.errors import VinebenchError
 from vinebench.bench.train import parse_batches
 
 
+@pytest.mark.integration
 def test_bench_train_rows_come_from_one_child_per_batch_size(tmp_path, capsys):
     out = tmp_path / "train.json"
     code = main(["bench", "train", "--method", "minkloc3dv2", "--batch-sizes", "4,8", "--chunk", "4",
@@ -36,6 +37,7 @@ def test_bench_train_options_are_checked():
     assert code == 2
 
 
+@pytest.mark.integration
 def test_bench_train_times_a_point_network_on_whole_tuples(tmp_path, capsys):
     out = tmp_path / "train.json"
     code = main(["bench", "train", "--method", "pointnetvlad", "--batch-sizes", "20", "--output",

@@ -19,7 +19,7 @@ from vinebench.train.validation import ValidationError, ValidationSlice, hold_ou
 
 from trainfixtures import line_store
 
-pytestmark = pytest.mark.usefixtures("torch_one_thread")
+pytestmark = [pytest.mark.usefixtures("torch_one_thread"), pytest.mark.integration]
 PROTOCOL = "tempo_livox_zones"
 QUIET = {"quiet": True, "say": lambda s: None}
 

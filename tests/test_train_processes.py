@@ -15,6 +15,8 @@ import torch
 
 from trainfixtures import FAST, line_store
 
+pytestmark = pytest.mark.integration
+
 EPOCHS = "8"
 
 

@@ -173,6 +173,7 @@ class _Outputs(torch.nn.Module):
         return {"global": self.net(x)}
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", ["pointnetvlad", "lpdnet"])
 def test_the_point_networks_train_through_the_shared_trainer(name, tmp_path):
     from vinebench.registry import method_entry

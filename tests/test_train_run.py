@@ -14,7 +14,7 @@ from vinebench.runner import RunOptions, run
 
 from trainfixtures import line_store
 
-pytestmark = pytest.mark.usefixtures("torch_one_thread")
+pytestmark = [pytest.mark.usefixtures("torch_one_thread"), pytest.mark.integration]
 
 
 def options(data, tmp_path, lines, **kw) -> RunOptions:

@@ -34,7 +34,7 @@ from vinebench.train.sampler import PairBatchSampler, chunk_slices
 from vinebench.train.trainer import train
 from vinebench.train.tuples import training_set
 
-pytestmark = pytest.mark.usefixtures("torch_one_thread")
+pytestmark = [pytest.mark.usefixtures("torch_one_thread"), pytest.mark.integration]
 
 
 def twin_split(preset: str, cache, dataset: str = "tempo-vine", name: str = "tempo_livox_zones"):
