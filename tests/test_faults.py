@@ -372,6 +372,24 @@ def test_bad_weights_and_devices_are_refused_before_the_twin_is_built(capsys, tm
     assert not (isolated_cache / "synth").exists()  # none of them built the twin first
 
 
+def test_commands_that_build_a_twin_check_their_arguments_first(capsys, tmp_path,
+                                                                  isolated_cache):
+    tiny = ("--preset", "tiny")
+    cases = [
+        (("bench", "verify", "--method", "nosuch", *tiny), "nosuch"),
+        (("bench", "verify", "--repeats", "0", *tiny), "--repeats must be at least 1"),
+        (("data", "realism", "--preset", "tiny", "--every", "0"), "--every and --max-scans"),
+        (("run", "--method", "minkloc3dv2", "--protocol", "tempo_livox_zones", *tiny,
+          "--validation", "1", "--out", tmp_path / "o"), "validation slice of 1 scans"),
+        (("suite", "run", "seed_spread", *tiny, "--seed", "3", "--out", tmp_path / "o"),
+         "leave out --seed"),
+    ]
+    for args, needle in cases:
+        code, _, err = cli(capsys, *args)
+        one_line_error(code, err, needle)
+    assert not (isolated_cache / "synth").exists()
+
+
 def test_data_info_on_a_missing_path_names_no_run_option(capsys, tmp_path):
     code, _, err = cli(capsys, "data", "info", tmp_path / "nope")
     line = one_line_error(code, err, str(tmp_path / "nope"), "does not exist")
