@@ -35,3 +35,16 @@ def portable_name(folder: Path | str) -> str:
     except ValueError:
         return folder.name
     return f"{CACHE_MARK}/{inside.as_posix()}" if inside.parts else CACHE_MARK
+
+
+def folder_of(name: str | None) -> Path | None:
+    """The folder on this machine that a record's `portable_name` names: `<cache>/...` inside this
+    machine's cache folder, an absolute path (as older records wrote) as it is; None for a bare
+    folder name, whose place a record does not keep."""
+    if not name:
+        return None
+    if name == CACHE_MARK or name.startswith(f"{CACHE_MARK}/"):
+        return cache_dir().joinpath(*name.split("/")[1:])
+    path = Path(name)
+    return path if path.is_absolute() else None
+

@@ -115,3 +115,19 @@ def test_an_older_record_with_the_stores_machine_path_is_still_read_and_reused(z
     assert results.load(first.path)["dataset"]["store"].startswith("/home/someone")
     again = run(opts)
     assert again.reused and again.record["recall_at"] == first.record["recall_at"]
+
+
+def test_a_records_store_name_leads_back_to_the_folder_on_this_machine(tmp_path, isolated_cache):
+    from vinebench.paths import folder_of
+    from vinebench.regression.invariants import refresh_command
+
+    assert folder_of("<cache>/stores/tempo") == isolated_cache / "stores" / "tempo"
+    assert folder_of("<cache>") == isolated_cache
+    assert folder_of("/home/someone/stores/tempo") == Path("/home/someone/stores/tempo")
+    assert folder_of("tempo") is None and folder_of(None) is None
+    record = {"method": {"spec": "scan_context"}, "protocol": {"name": "tempo_livox_zones"},
+              "dataset": {"synthetic": False, "store": "<cache>/stores/tempo"}}
+    path = tmp_path / "runs" / "tempo-vine" / "tempo_livox_zones" / "scan_context.json"
+    assert f"--data {isolated_cache / 'stores' / 'tempo'} " in refresh_command(record, path)
+    record["dataset"]["store"] = "tempo"
+    assert "--data STORE " in refresh_command(record, path)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from vinebench import results
 from vinebench.errors import RecordError, UnknownNameError
+from vinebench.paths import folder_of
 
 PROVENANCE_FIELDS = ("vinebench", "git", "python", "numpy", "torch", "platform", "device", "seed",
                      "date")
@@ -99,7 +100,7 @@ def refresh_command(record: dict, path: Path) -> str:
         if source.get("seed"):
             data += f" (twin seed {source['seed']})"
     else:
-        data = f"--data {dataset.get('store') or 'STORE'}"
+        data = f"--data {folder_of(dataset.get('store')) or 'STORE'}"
     training = record.get("training") or {}
     recipe = f" --recipe {training['recipe']}" if training.get("recipe") else ""
     return (f"vinebench run --method {method['spec']} --protocol {record['protocol']['name']} "
