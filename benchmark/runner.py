@@ -339,11 +339,11 @@ def check_models_folder(opts: RunOptions) -> None:
 
     folder = Path(opts.models)
     if not folder.is_dir():
-        raise MissingModelError(f"--models {folder}: no such folder; train a model into it with "
-                             f"`{train_command(opts)}`")
+        raise MissingModelError(f"--models {folder}: no such folder; train a model into it "
+                                f"with `{train_command(opts)}`")
     if not ModelStore(folder).kept(opts.method):
-        raise MissingModelError(f"--models {folder} holds no complete {opts.method} model; train one "
-                             f"with `{train_command(opts)}`")
+        raise MissingModelError(f"--models {folder} holds no complete {opts.method} model; train "
+                                f"one with `{train_command(opts)}`")
 
 
 def training_doc(trained: Trained | None, splits) -> dict | None:

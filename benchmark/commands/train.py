@@ -1,8 +1,9 @@
 """`vinebench train --method M --protocol P`: train a learned method on a protocol's training sets.
 
 One model per distinct training set of the protocol's cells, kept in the model store
-(<cache folder>/models, or --models DIR, which `vinebench run --models DIR` then reads). Under `torchrun --nproc_per_node N -m vinebench train ...` the processes
-train one model together with DistributedDataParallel.
+(<cache folder>/models, or --models DIR, which `vinebench run --models DIR` then reads). Under
+`torchrun --nproc_per_node N -m vinebench train ...` the processes train one model together with
+DistributedDataParallel.
 
 Unless OMP_WAIT_POLICY is set, it is set to PASSIVE before torch loads: OpenMP threads that spin
 while they wait made training steps 2.5 to 4 times slower (and embedding up to 10 times) on a
