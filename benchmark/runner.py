@@ -108,6 +108,12 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
     plan = training_plan(cell, method, opts)
     store = open_data(opts.data, cell.protocol.dataset, opts.preset, opts.verify)
     _check_dataset(cell.protocol, store)
+    if existing is not None:
+        # The protocol and the data are known before any training: a record of others is refused
+        # before a model is trained for it.
+        _refuse_other_inputs(path, results.same_inputs(
+            existing, existing["method"], {"hash": cell.protocol.hash()},
+            {"fingerprint": store.fingerprint}))
     table = cell.protocol.select(store.table)
     splits = cell.protocol.splits(table)
     t0 = time.perf_counter()
@@ -338,7 +344,11 @@ def record_inputs(cell: Cell, method: Method, store: DatasetStore,
 
 
 def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
-    diffs = results.same_inputs(existing, inputs.method, inputs.protocol, inputs.dataset)
+    _refuse_other_inputs(path, results.same_inputs(existing, inputs.method, inputs.protocol,
+                                                   inputs.dataset))
+
+
+def _refuse_other_inputs(path: Path, diffs: list[str]) -> None:
     if diffs:
         raise RecordError(f"record {path} was made from other inputs ({', '.join(diffs)} differ): "
                           "rerun with --overwrite always to replace it, or pick another --out")

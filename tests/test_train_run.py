@@ -51,6 +51,25 @@ def test_a_run_trains_the_cells_model_once_and_records_it(tmp_path):
     assert given.record["recall_at"] == first.record["recall_at"] and "training" not in given.record
 
 
+def test_a_record_of_another_dataset_is_refused_before_its_model_is_trained(tmp_path):
+    from vinebench.errors import RecordError
+
+    data = line_store(tmp_path / "store")
+    lines: list[str] = []
+    path = run(options(data, tmp_path, lines, weights=None)).path
+    rec = json.loads(path.read_text())
+    rec["dataset"]["fingerprint"] = "0" * 32
+    path.write_text(json.dumps(rec))
+    models = tmp_path / "models"
+    for kept in sorted(models.rglob("*"), reverse=True):
+        kept.unlink() if kept.is_file() else kept.rmdir()
+    lines.clear()
+    with pytest.raises(RecordError, match="other inputs .*dataset.fingerprint"):
+        run(options(data, tmp_path, lines))
+    assert not any("training it" in line for line in lines)
+    assert not models.exists() or not any(models.rglob("model.pth"))
+
+
 def test_another_input_or_recipe_setting_trains_another_model(tmp_path):
     lines: list[str] = []
     a = run(options(line_store(tmp_path / "a"), tmp_path, lines))
