@@ -32,6 +32,7 @@ def test_every_part_is_written(sample_report):
     assert figures == sorted(
         ["curves-blt_zones", "curves-design", "curves-tempo_livox_run2", "curves-tempo_livox_zones",
          "latency", "heatmap-tempo_livox_months-paper", "heatmap-tempo_livox_packages-paper",
+         "twin-vs-paper",
          "heatmap-tempo_livox_months-minkunext_vine-0444f0d9",
          "heatmap-tempo_livox_packages-minkunext_vine-11ff56db"])
     assert {p.stem for p in (sample_report / "figures").glob("*.pdf")} == set(figures)
@@ -53,9 +54,11 @@ def test_a_new_record_leaves_the_other_records_figure_names_alone(tmp_path):
 
 
 @pytest.mark.parametrize("name, size", [
-    ("heatmap-tempo_livox_months-paper", (1680, 870)),       # 5 x 5, the paper's row only
-    ("heatmap-tempo_livox_months-minkunext_vine-0444f0d9", (1680, 1620)),  # ours above the paper's
-    ("heatmap-tempo_livox_packages-paper", (1308, 684)),
+    ("heatmap-tempo_livox_months-paper", (1680, 825)),       # 5 x 5, the paper's row only
+    # ours, the paper's, and ours - paper below them
+    ("heatmap-tempo_livox_months-minkunext_vine-0444f0d9", (1680, 2325)),
+    ("heatmap-tempo_livox_packages-paper", (1308, 639)),
+    ("twin-vs-paper", (1650, 705)),
     ("curves-tempo_livox_zones", (1125, 720)),
     ("latency", (1125, 720)),
 ])
@@ -83,9 +86,21 @@ def test_the_page_opens_from_disk_without_network(sample_report):
 def test_every_table_compiles_with_pdflatex(sample_report, tmp_path):
     (pdflatex,) = need("pdflatex")
     inputs = sorted((sample_report / "tables").glob("*.tex")) + [sample_report / "leaderboard.tex"]
+    assert {"backbones-no-ci.tex", "months-no-ci.tex", "design-no-ci.tex"} <= {p.name for p in inputs}
+    for path in inputs:  # set at its size: never scaled, never below 7 pt (\scriptsize at 10 pt)
+        text = path.read_text()
+        assert not re.search(r"\\(resizebox|scalebox|scriptsize|tiny)", text), path.name
+    months = (sample_report / "tables" / "months.tex").read_text()
+    assert months.count("\\begin{table}") == 5  # one float per training month
+    assert "\\begin{landscape}" in months  # 14 columns with the intervals
+    assert "``Low Cost" in months and "Representation Learning''" in months and '"' not in months
+    no_ci = (sample_report / "tables" / "backbones-no-ci.tex").read_text()
+    assert "95\\% CI" not in no_ci and "R@1\\% paper" in no_ci
+    records = (sample_report / "tables" / "records.tex").read_text()
+    assert "\\begin{table}" in records
     doc = tmp_path / "tables.tex"
     doc.write_text("\\documentclass{article}\n\\usepackage[margin=2cm]{geometry}\n"
-                   "\\usepackage{booktabs,graphicx}\n\\begin{document}\n"
+                   "\\usepackage{booktabs,longtable,pdflscape}\n\\begin{document}\n"
                    + "".join(f"\\input{{{p}}}\n\\clearpage\n" for p in inputs)
                    + "\\end{document}\n")
     done = subprocess.run([pdflatex, "-interaction=nonstopmode", "-halt-on-error", doc.name],

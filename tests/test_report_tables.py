@@ -29,7 +29,7 @@ def test_backbone_cells_are_the_records_numbers_beside_the_papers(tmp_path):
     assert row["record"] == "#1" and row["notes"] == ""
     line = next(l for l in markdown(table).splitlines() if "scan_context" in l and "Livox" in l)
     assert [c.strip() for c in line.split("|")[3:9]] == ["87.50", "23.05", "+64.45", "75.00", "4.07", "+70.93"]
-    assert "scan_context,TEMPO-VINE Livox,87.5000,23.0500,64.4500,75.0000,4.0700,70.9300,#1," in csv_text(table)
+    assert "scan_context,TEMPO-VINE Livox,87.50,23.05,64.45,75.00,4.07,70.93,#1," in csv_text(table)
 
 
 def test_missing_cells_are_shown_missing_never_filled(tmp_path):
@@ -44,7 +44,7 @@ def test_missing_cells_are_shown_missing_never_filled(tmp_path):
     line = next(l for l in markdown(table).splitlines() if "pointnetvlad" in l and "BLT" in l)
     assert [c.strip() for c in line.split("|")[3:11]] == ["—", "47.97", "—", "—", "—", "—", "—",
                                                          "no record"]
-    assert ",BLT,,79.8400,,,40.0100,,,no record" in csv_text(table)
+    assert ",BLT,,79.84,,,40.01,,,no record" in csv_text(table)
 
 
 def test_dimensionality_design_and_prefix_cells_come_from_their_splits(tmp_path):
@@ -225,3 +225,56 @@ def test_only_writes_the_named_parts(tmp_path):
     names = sorted(p.relative_to(tmp_path / "out").as_posix() for p in report.written)
     assert names == ["leaderboard.csv", "leaderboard.md", "report.md", "tables/params.csv",
                      "tables/params.md"]
+
+
+def test_tex_sets_quotes_and_minus_signs_and_every_format_rounds_alike():
+    from vinebench.report.aggregate import Interval
+    from vinebench.report.render import cell_text, fixed, tex_cell, tex_escape
+
+    assert tex_escape('the "paper" - ours_1') == "the ``paper'' $-$ ours\\_1"
+    assert tex_cell(-38.004, "delta") == "$-$38.00" and tex_cell(11.284, "delta") == "+11.28"
+    assert tex_cell(Interval(-1.5, 2.0), "interval") == "[$-$1.50, 2.00]"
+    assert tex_cell(None, "delta") == "--" and tex_cell("1-9", "text") == "1-9"
+    assert fixed(-0.001) == "0.00" and cell_text(-0.001, "delta") == "+0.00"
+    # 2.675 is 2.67499999... in binary: every format prints the same digits
+    assert fixed(2.675) == cell_text(2.675, "number") == "2.67"
+
+
+def test_csv_and_markdown_print_the_same_rounded_numbers(tmp_path):
+    save(tmp_path / "results", zone_record())
+    table = TABLES["backbones"](collect([tmp_path / "results"]), False)
+    md = next(l for l in markdown(table).splitlines() if "scan_context" in l and "Livox" in l)
+    csv_line = next(l for l in csv_text(table).splitlines() if l.startswith("scan_context,TEMPO-VINE Livox"))
+    md_numbers = [c.strip().lstrip("+") for c in md.split("|")[3:9]]
+    assert md_numbers == csv_line.split(",")[2:8]
+
+
+def test_seasonal_tables_name_the_group_of_untrained_methods_and_prefixes_name_the_paper_network(tmp_path):
+    table = TABLES["months"](collect([tmp_path / "none"]), False)
+    assert [c.title for c in table.columns][1] == "trained on / database"
+    assert any("only the database" in n for n in table.notes) and table.group == "trained_on"
+    prefixes = TABLES["prefixes"](collect([tmp_path / "none"]), False)
+    assert "R@1% paper (separate MinkUNeXt)" in [c.title for c in prefixes.columns]
+    assert "separately trained MinkUNeXt" in prefixes.notes[0]
+
+
+def test_a_record_on_another_twin_is_flagged_in_its_table(tmp_path):
+    root = tmp_path / "results"
+    save(root, zone_record("scan_context", synthetic=True, fingerprint="a" * 32))
+    save(root, zone_record("fpfh", synthetic=True, fingerprint="a" * 32))
+    save(root, zone_record("random", synthetic=True, fingerprint="b" * 32))
+    table = TABLES["backbones"](collect([root]), False)
+    notes = {r["method"]: r["notes"] for r in table.rows if r["record"]}
+    assert notes["random"] == "synthetic twin, another twin: fingerprint bbbbbbbbbbbb, not this table's aaaaaaaaaaaa"
+    assert notes["scan_context"] == notes["fpfh"] == "synthetic twin"
+
+
+def test_intervals_say_what_they_resample_and_random_gives_its_chance_level(tmp_path):
+    root = tmp_path / "results"
+    save(root, zone_record("random", synthetic=True))
+    table = TABLES["backbones"](collect([root]), True)
+    (ci_note,) = [n for n in table.notes if n.startswith("95% CI")]
+    assert "within the pair" in ci_note and "training seeds" in ci_note
+    (chance,) = [n for n in table.notes if n.startswith("Random's Recall@1%")]
+    # zone_record: databases of 250 scans, top 1% = 2 scans, Random's R@1% = 87.5
+    assert "tempo_livox_zones 87.50 (databases of 250 scans, top 2)" in chance

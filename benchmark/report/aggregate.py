@@ -53,8 +53,11 @@ def ci_unavailable(record: dict) -> str | None:
     return None
 
 
-def pairs_of(record: dict, split: str | None = None) -> list[dict]:
-    return [pair for s in record["splits"] if split is None or s["label"] == split
+def pairs_of(record: dict, split: str | tuple[str, ...] | None = None) -> list[dict]:
+    """The pairs of the whole record, of the split labelled `split`, or of the splits labelled
+    by any of a tuple of labels."""
+    labels = (split,) if isinstance(split, str) else split
+    return [pair for s in record["splits"] if labels is None or s["label"] in labels
             for pair in s["pairs"]]
 
 
@@ -62,9 +65,9 @@ def split_labels(record: dict) -> list[str]:
     return [s["label"] for s in record["splits"]]
 
 
-def estimate(record: dict, split: str | None = None, prefix: str | None = None,
+def estimate(record: dict, split: str | tuple[str, ...] | None = None, prefix: str | None = None,
              ci: bool = False) -> Estimate | None:
-    """The cell's numbers: over the whole record or the split labelled `split`, with the full
+    """The cell's numbers: over the whole record or the split(s) labelled `split`, with the full
     descriptor or its first `prefix` dimensions. None when the cell has no evaluated query, no
     such split, or (for a prefix) no per-pair ranks of it."""
     pairs = pairs_of(record, split)

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,10 +19,13 @@ from vinebench.errors import VinebenchError, unknown_name
 from vinebench.report import FORMATS, PARTS, paper
 from vinebench.report import figures as figs
 from vinebench.report.figures import Figure
-from vinebench.report.inputs import Inputs, collect
+from vinebench.report.inputs import Inputs, collect, source_names
 from vinebench.report.leaderboard import leaderboard, page
 from vinebench.report.render import csv_text, latex, markdown
-from vinebench.report.tables import PAPER_TABLES, TABLES, Table, season_groups
+from vinebench.report.style import protocol_title
+from vinebench.report.summary import Summary, summarise
+from vinebench.report.tables import (PAPER_TABLES, TABLES, Table, season_groups,
+                                     without_intervals)
 
 TABLE_FORMATS = ("md", "tex", "csv")
 FIGURE_FORMATS = ("png", "pdf")
@@ -63,7 +67,11 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
     inputs = collect([Path(f) for f in folders])
     report = Report(inputs)
     tables = [TABLES[name](inputs, ci) for name in TABLES if name in parts]
-    figures = _figures(inputs, parts) if set(formats) & set(FIGURE_FORMATS) else {}
+    summary = summarise(inputs)
+    pending = waiting_figures(inputs, parts, summary)
+    figures = _figures(inputs, parts, summary) if set(formats) & set(FIGURE_FORMATS) else {}
+    files = {name: os.path.relpath(Path(folder).resolve(), out.resolve()).replace(os.sep, "/")
+             for name, folder in zip(source_names([Path(f) for f in folders]), folders)}
 
     def write(rel: str, data: str | bytes) -> None:
         path = out / rel
@@ -75,6 +83,9 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
 
     for table in tables:
         _write_table(write, f"tables/{table.name}", table, formats)
+        if "tex" in formats and table.name in PAPER_TABLES and any(
+                c.kind == "interval" for c in table.columns):
+            write(f"tables/{table.name}-no-ci.tex", latex(without_intervals(table)))
     for fig in (f for group in figures.values() for f in group):
         for fmt in FIGURE_FORMATS:
             if fmt in formats:
@@ -84,9 +95,11 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
         board = leaderboard(inputs, ci)
         _write_table(write, "leaderboard", board, formats)
         if "html" in formats:
-            write("index.html", page(board, inputs, shown, [t for t in tables if t.name in PAPER_TABLES]))
+            write("index.html", page(board, inputs, shown, [t for t in tables if t.name in PAPER_TABLES],
+                                     summary, pending, files))
     if "md" in formats:
-        write("report.md", _report_markdown(inputs, tables, figures if "png" in formats else {}))
+        write("report.md", _report_markdown(inputs, tables, figures if "png" in formats else {},
+                                            summary, pending))
     if only is None:
         report.removed = _remove_stale(out, report.written, formats)
     return report
@@ -99,11 +112,14 @@ def _write_table(write, stem: str, table: Table, formats: Sequence[str]) -> None
             write(f"{stem}.{fmt}", renderers[fmt](table))
 
 
-def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
+def _figures(inputs: Inputs, parts: Sequence[str], summary: Summary) -> dict[str, list[Figure]]:
     """The figures of each selected part, in report order."""
     from vinebench.protocols.suites import SUITES
 
     out: dict[str, list[Figure]] = {}
+    if summary.pairs and set(parts) & set(PAPER_TABLES):
+        out["summary"] = [Figure(TWIN_VS_PAPER, "The twin's numbers against the paper's, every "
+                                 "cell with both", figs.draw(figs.twin_vs_paper, summary.pairs))]
     for part, suite_name in (("months", "paper_months"), ("packages", "paper_packages")):
         if part not in parts:
             continue
@@ -113,7 +129,7 @@ def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
         groups = season_groups(paper_protocol)
         labels = [label for label, _ in groups]
         published = paper.seasons(part)
-        title = f"{', '.join(suite.methods)} on {paper_protocol}, as published"
+        title = f"{protocol_title(paper_protocol)}: {', '.join(suite.methods)} as published"
         group.append(Figure(f"heatmap-{paper_protocol}-paper", title, figs.draw(
             figs.heatmap, title, [("paper", figs.season_matrices(None, labels, published))], groups)))
         for entry in inputs.entries:
@@ -121,10 +137,13 @@ def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
                 continue
             groups = season_groups(entry.protocol)
             labels = [label for label, _ in groups]
-            rows = [("ours", figs.season_matrices(entry, labels, None))]
+            ours = figs.season_matrices(entry, labels, None)
+            rows = [("twin" if entry.synthetic else "ours", ours)]
             if entry.spec in suite.methods and entry.protocol == paper_protocol:
-                rows.append(("paper", figs.season_matrices(None, labels, published)))
-            title = f"{figs.describe(entry)} on {entry.protocol}"
+                theirs = figs.season_matrices(None, labels, published)
+                rows += [("paper", theirs), (f"{rows[0][0]}{figs.DIFFERENCE_SUFFIX}",
+                                             figs.difference(ours, theirs))]
+            title = f"{protocol_title(entry.protocol)}: {figs.describe(entry)}"
             group.append(Figure(f"heatmap-{entry.protocol}-{entry.spec}-{entry.slug}", title,
                                 figs.draw(figs.heatmap, title, rows, groups)))
     if "curves" in parts:
@@ -134,15 +153,15 @@ def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
             by_protocol.setdefault(entry.protocol, []).append(entry)
         for protocol, entries in sorted(by_protocol.items()):
             if len({e.spec for e in entries}) >= 2:
-                title = f"Recall@N on {protocol}"
-                group.append(Figure(f"curves-{protocol}", title,
-                                    figs.draw(figs.recall_curves, title, entries)))
+                title = f"{protocol_title(protocol)}: Recall@N"
+                seasonal = all(e.family == "seasonal" for e in entries)
+                group.append(Figure(f"curves-{protocol}", title, figs.draw(
+                    figs.seasonal_curves if seasonal else figs.recall_curves, title, entries)))
     if "design" in parts:
-        suite = SUITES["paper_design"]
-        entries = [e for e in inputs.entries
-                   if e.spec in suite.methods and e.protocol in suite.protocols]
+        entries = _design_entries(inputs)
         if entries:
-            title = f"Recall@N of the design choices on {', '.join(suite.protocols)}"
+            (protocol,) = SUITES["paper_design"].protocols
+            title = f"{protocol_title(protocol)}: Recall@N of the design choices"
             out.setdefault("design", []).append(
                 Figure("curves-design", title, figs.draw(figs.recall_curves, title, entries)))
     if "latency" in parts and inputs.latency:
@@ -152,14 +171,58 @@ def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
     return out
 
 
-def _report_markdown(inputs: Inputs, tables: Sequence[Table], figures: dict[str, list[Figure]]
-                     ) -> str:
+TWIN_VS_PAPER = "twin-vs-paper"
+
+
+def _design_entries(inputs: Inputs) -> list:
+    from vinebench.protocols.suites import SUITES
+
+    suite = SUITES["paper_design"]
+    return [e for e in inputs.entries if e.spec in suite.methods and e.protocol in suite.protocols]
+
+
+def waiting_figures(inputs: Inputs, parts: Sequence[str], summary: Summary
+                    ) -> list[tuple[str, str]]:
+    """(figure, the records it waits for) of each figure the report cannot draw yet."""
+    from vinebench.protocols.suites import SUITES
+
+    have = {(e.spec, e.protocol) for e in inputs.entries}
+    out = []
+    if "design" in parts and not _design_entries(inputs):
+        suite = SUITES["paper_design"]
+        out.append(("curves-design (the paper's design-choice Recall@N figure)",
+                    f"records of {', '.join(suite.methods)} on {', '.join(suite.protocols)}"))
+    for part, suite_name in (("months", "paper_months"), ("packages", "paper_packages")):
+        suite = SUITES[suite_name]
+        missing = [(m, p) for m, p in suite.cells() if (m, p) not in have]
+        if part in parts and missing:
+            out.append((f"the {figs.DIFFERENCE} heatmap of {suite.methods[0]} on "
+                        f"{suite.protocols[0]}",
+                        "a record of " + ", ".join(f"{m} on {p}" for m, p in missing)))
+    if "latency" in parts and not inputs.latency:
+        out.append(("latency", "a `vinebench bench latency` output in a results folder"))
+    if set(parts) & set(PAPER_TABLES) and not summary.pairs:
+        out.append((TWIN_VS_PAPER, "a record of a cell the paper publishes"))
+    return out
+
+
+def _report_markdown(inputs: Inputs, tables: Sequence[Table], figures: dict[str, list[Figure]],
+                     summary: Summary, pending: Sequence[tuple[str, str]]) -> str:
     synthetic = sum(e.synthetic for e in inputs.entries)
     lines = ["# vinebench report", "",
              f"Generated by `vinebench report` from {len(inputs.entries)} result records "
              f"({synthetic} on a synthetic twin, {len(inputs.entries) - synthetic} on real data), "
-             f"beside the published numbers of {paper.PAPER}.", ""]
-    placed: set[str] = set()
+             f"beside the published numbers of {paper.PAPER}.", "",
+             "## Summary", "", *(f"- {line}" for line in summary.sentences()), ""]
+    for table in summary.tables():
+        lines += [markdown(table, level=3), ""]
+    for fig in figures.get("summary", []):
+        lines += [f"![{fig.title}](figures/{fig.name}.png)", ""]
+    if pending:
+        lines += ["### Figures not drawn yet", ""]
+        lines += [f"- `{name}`: waits for {what}." for name, what in pending]
+        lines.append("")
+    placed: set[str] = {"summary"}
     for table in tables:
         lines += [markdown(table), ""]
         for fig in figures.get(table.name, []):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from vinebench.errors import VinebenchError
 from vinebench.report import paper
@@ -20,11 +20,14 @@ from vinebench.report.aggregate import CI_RESAMPLES, Estimate, ci_unavailable, e
 from vinebench.report.inputs import Entry, Inputs
 from vinebench.report.paper import NOT_PUBLISHED, Published
 
-Kind = str  # text | number | delta | interval | count
+Kind = str  # text | number | delta | interval | count | ref (a record reference, #n)
 ZONE_DATASETS = {"blt_zones": "BLT", "tempo_velo_zones": "TEMPO-VINE Velodyne",
                  "tempo_livox_zones": "TEMPO-VINE Livox"}
 METRICS = (("r1pct", "R@1%"), ("r1", "R@1"))
 NO_RECORD = "no record"
+DECIMALS = 2
+NOT_TRAINED_GROUP = "trained on / database"
+SEPARATE_MINKUNEXT = "the paper's separately trained MinkUNeXt"
 
 
 @dataclass(frozen=True)
@@ -41,25 +44,31 @@ class Table:
     columns: list[Column]
     rows: list[dict] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    group: str | None = None  # the column whose values LaTeX sets as one float each
 
 
-def comparison_columns(ci: bool) -> list[Column]:
+def rounded(value: float) -> float:
+    """A number as every table prints it (Markdown, LaTeX, CSV, HTML): DECIMALS places."""
+    return round(value, DECIMALS)
+
+
+def comparison_columns(ci: bool, paper_title: str = "paper") -> list[Column]:
     """Ours, the interval (with --ci), the paper's and the difference, for R@1% and R@1."""
     columns = []
     for key, title in METRICS:
         columns.append(Column(key, title, "number"))
         if ci:
             columns.append(Column(f"{key}_ci", f"{title} 95% CI", "interval"))
-        columns += [Column(f"{key}_paper", f"{title} paper", "number"),
+        columns += [Column(f"{key}_paper", f"{title} {paper_title}", "number"),
                     Column(f"{key}_delta", f"{title} Δ", "delta")]
     return columns
 
 
-RECORD_COLUMNS = [Column("record", "record"), Column("notes", "notes")]
+RECORD_COLUMNS = [Column("record", "record", "ref"), Column("notes", "notes")]
 
 
 def comparison(entry: Entry | None, est: Estimate | None, published: Published,
-               ci: bool) -> dict:
+               ci: bool, spread: str | None = None) -> dict:
     """The metric and record cells of one row."""
     row: dict = {}
     for key, _ in METRICS:
@@ -67,30 +76,117 @@ def comparison(entry: Entry | None, est: Estimate | None, published: Published,
         theirs = getattr(published, key)
         row[key] = ours
         row[f"{key}_paper"] = theirs
-        row[f"{key}_delta"] = ours - theirs if ours is not None and theirs is not None else None
+        row[f"{key}_delta"] = (rounded(ours) - theirs if ours is not None and theirs is not None
+                               else None)
         if ci:
             row[f"{key}_ci"] = est.ci[key] if est is not None and est.ci else None
     row["record"] = entry.ref if entry is not None else None
+    row["_entry"] = entry
     notes = entry.notes() if entry is not None else [NO_RECORD]
     if entry is not None and est is None:
         notes.append("nothing evaluated in this cell")
     if ci and entry is not None and est is not None and ci_unavailable(entry.record):
         notes.append("no per-query ranks (schema 1)")
+    if entry is not None and spread:
+        notes.append(spread)
     row["notes"] = ", ".join(notes)
     return row
 
 
 def standard_notes(ci: bool) -> list[str]:
-    notes = [f"paper: {paper.PAPER}; Δ = ours - paper, in percentage points.",
+    notes = [f"paper: {paper.PAPER}; Δ = ours - paper, in percentage points, from ours rounded to "
+             f"{DECIMALS} places as printed.",
              "Recall in percent, averaged over the (database, query set) pairs of a cell without "
              "weights. '—' is a number that is missing: no record, or not published.",
              "'synthetic twin': a record made on vinebench's simulated twin of the dataset, not the "
              "real data; 'recipe X': a learned method trained with recipe X, not the paper's; "
              "'recipe unknown': the record does not say."]
     if ci:
-        notes.append(f"95% CI: percentile bootstrap over queries, resampled within each pair "
-                     f"(seeded, {CI_RESAMPLES:,} resamples).")
+        notes.append(interval_note())
     return notes
+
+
+def interval_note() -> str:
+    return (f"95% CI: percentile bootstrap ({CI_RESAMPLES:,} seeded resamples) over the queries "
+            "of each pair, resampled within the pair; a query scan searched in several databases "
+            "is resampled in each of them independently, as if the pairs shared no query scans. "
+            "It leaves out the variation between training seeds (each learned cell is one trained "
+            "network): a retrained network can differ by more than the interval. Where a cell has "
+            "records of several training seeds, their spread is given in the notes.")
+
+
+def random_chance_note(entries: list[Entry]) -> str | None:
+    """What Random's Recall@1% is: the chance level of each protocol, which grows with the
+    database (its top 1% holds more true matches)."""
+    from vinebench.eval.metrics import one_percent
+
+    levels = []
+    for entry in entries:
+        if entry.spec != "random":
+            continue
+        est = estimate(entry.record)
+        sizes = sorted(p["n_database"] for s in entry.record["splits"] for p in s["pairs"])
+        if est is None or not sizes:
+            continue
+        n = (f"{sizes[0]:,}" if sizes[0] == sizes[-1] else f"{sizes[0]:,} to {sizes[-1]:,}")
+        k = {one_percent(sizes[0]), one_percent(sizes[-1])}
+        top = "-".join(str(v) for v in sorted(k))
+        levels.append(f"{entry.protocol} {rounded(est.r1pct):.{DECIMALS}f} (databases of {n} "
+                      f"scans, top {top})")
+    if not levels:
+        return None
+    return ("Random's Recall@1% is the chance level, not a method: it depends on the database "
+            "size, since the top 1% of a bigger database holds more of a query's true matches. "
+            "Chance level per protocol (Random's Recall@1%): " + "; ".join(levels) + ".")
+
+
+def seed_spread(entries: list[Entry | None]) -> str | None:
+    """The Recall@1% range over the records of one cell trained with different seeds."""
+    seeds: dict[int, float] = {}
+    for entry in entries:
+        seed = ((entry.record.get("training") or {}).get("seed") if entry is not None else None)
+        est = estimate(entry.record) if entry is not None and seed is not None else None
+        if est is not None:
+            seeds.setdefault(seed, est.r1pct)
+    if len(seeds) < 2:
+        return None
+    values = sorted(seeds.values())
+    return (f"seed spread R@1% {rounded(values[0]):.{DECIMALS}f} to "
+            f"{rounded(values[-1]):.{DECIMALS}f} over seeds {', '.join(map(str, sorted(seeds)))}")
+
+
+def flag_fingerprints(table: Table) -> Table:
+    """Note the rows whose record was made on another twin (dataset fingerprint) than the table's
+    twin of that dataset: the one most of its twin records were made on (on a tie, the twin of
+    the first of them)."""
+    counts: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+    for row in table.rows:
+        entry = row.get("_entry")
+        if entry is not None and entry.synthetic:
+            counts[entry.dataset][str(entry.record["dataset"]["fingerprint"])] += 1
+    usual = {ds: max(fps, key=lambda fp: fps[fp]) for ds, fps in counts.items()}
+    for row in table.rows:
+        entry = row.get("_entry")
+        if entry is None or not entry.synthetic:
+            continue
+        fingerprint = str(entry.record["dataset"]["fingerprint"])
+        if fingerprint != usual[entry.dataset]:
+            flag = (f"another twin: fingerprint {fingerprint[:12]}, not this table's "
+                    f"{usual[entry.dataset][:12]}")
+            row["notes"] = ", ".join(n for n in (row.get("notes"), flag) if n)
+    return table
+
+
+def without_intervals(table: Table) -> Table:
+    """The table without its interval columns and their note (a variant LaTeX a paper can use)."""
+    return replace(table, name=f"{table.name}-no-ci",
+                   columns=[c for c in table.columns if c.kind != "interval"],
+                   notes=[n for n in table.notes if n != interval_note()])
+
+
+def add_notes(table: Table, *notes: str | None) -> Table:
+    table.notes += [n for n in notes if n]
+    return table
 
 
 class Cells:
@@ -118,7 +214,7 @@ def _suite(name: str):
     return SUITES[name]
 
 
-def _meta(name: str):
+def method_meta(name: str):
     """The registered method's MethodMeta, None when it is not installed."""
     from vinebench.registry import method_entry
 
@@ -152,10 +248,13 @@ def backbones(inputs: Inputs, ci: bool) -> Table:
     for spec in (*suite.methods, *others):
         for proto in suite.protocols:
             published = paper.backbones().get((spec, proto), NOT_PUBLISHED)
-            for entry in cells.of(spec, proto):
+            entries = cells.of(spec, proto)
+            for entry in entries:
                 table.rows.append({"method": spec, "dataset": ZONE_DATASETS[proto],
-                                   **comparison(entry, _estimate(entry, ci), published, ci)})
-    return table
+                                   **comparison(entry, _estimate(entry, ci), published, ci,
+                                                seed_spread(entries))})
+    chance = [e for proto in suite.protocols for e in cells.entries_on(proto)]
+    return add_notes(flag_fingerprints(table), random_chance_note(chance))
 
 
 def params(inputs: Inputs, ci: bool) -> Table:
@@ -175,7 +274,7 @@ def params(inputs: Inputs, ci: bool) -> Table:
     for spec in (*published, *sorted(s for s in from_records if s not in published)):
         count, source = from_records.get(spec, (None, ""))
         if count is None:
-            meta = _meta(spec)
+            meta = method_meta(spec)
             count, source = (meta.params, "code") if meta is not None and meta.params else (None, "")
         ours = count / 1e6 if count is not None else None
         theirs = published.get(spec)
@@ -189,7 +288,7 @@ def dimensionality(inputs: Inputs, ci: bool) -> Table:
     suite = _suite("paper_dimensionality")
     (proto,) = suite.protocols
     cells = Cells(inputs)
-    base = _meta("minkunext")
+    base = method_meta("minkunext")
     table = Table("dimensionality", f"MinkUNeXt output dimensionality, trained on February, on "
                   f"{proto} (paper: dimensionality table)",
                   [Column("dims", "dims", "count"), Column("method", "method"),
@@ -202,7 +301,7 @@ def dimensionality(inputs: Inputs, ci: bool) -> Table:
             for entry in cells.of(spec, proto):
                 table.rows.append({"dims": dims, "method": spec, "tested_on": campaign,
                                    **comparison(entry, _estimate(entry, ci, campaign), published, ci)})
-    return table
+    return flag_fingerprints(table)
 
 
 def prefixes(inputs: Inputs, ci: bool) -> Table:
@@ -210,13 +309,16 @@ def prefixes(inputs: Inputs, ci: bool) -> Table:
     table = Table("prefixes", f"Matryoshka prefixes of MinkUNeXt-VINE on {proto}: the first d "
                   "dimensions of one descriptor",
                   [Column("method", "method"), Column("dims", "prefix dims", "count"),
-                   Column("tested_on", "tested on"), *comparison_columns(ci), *RECORD_COLUMNS],
-                  notes=["paper: the dimensionality table's MinkUNeXt trained at d dimensions "
-                         "(the paper gives no prefix table); Δ = prefix - that network.",
+                   Column("tested_on", "tested on"),
+                   *comparison_columns(ci, "paper (separate MinkUNeXt)"), *RECORD_COLUMNS],
+                  notes=[f"paper (separate MinkUNeXt): {SEPARATE_MINKUNEXT} at d output "
+                         "dimensions, from the paper's dimensionality table (the paper gives no "
+                         "prefix table): another network for each d, not a prefix of one "
+                         "descriptor; Δ = prefix - that network.",
                          *standard_notes(ci)[1:]])
     nested = [e for e in Cells(inputs).entries_on(proto) if e.record["prefixes"]]
     if not nested:
-        meta = _meta("minkunext_vine")
+        meta = method_meta("minkunext_vine")
         dims = sorted(meta.nested_dims if meta is not None else (), reverse=True)
         for d in dims:
             for campaign in paper.DIMENSIONALITY_CAMPAIGNS:
@@ -232,7 +334,7 @@ def prefixes(inputs: Inputs, ci: bool) -> Table:
                 if est is None and entry.record["schema_version"] < 2:
                     row["notes"] = ", ".join([*entry.notes(), "no per-pair prefix ranks (schema 1)"])
                 table.rows.append({"method": entry.spec, "dims": d, "tested_on": campaign, **row})
-    return table
+    return flag_fingerprints(table)
 
 
 def design(inputs: Inputs, ci: bool) -> Table:
@@ -251,11 +353,24 @@ def design(inputs: Inputs, ci: bool) -> Table:
         described = ({"loss": choice.loss, "dims": choice.dims, "second": choice.second_descriptor,
                       "quantization": choice.quantization, "normalization": choice.normalization}
                      if choice is not None else {})
-        for entry in cells.of(spec, proto):
+        entries = cells.of(spec, proto)
+        for entry in entries:
             table.rows.append({"id": number, "method": spec, **described,
                                **comparison(entry, _estimate(entry, ci),
-                                            choice.published if choice else NOT_PUBLISHED, ci)})
-    return table
+                                            choice.published if choice else NOT_PUBLISHED, ci,
+                                            seed_spread(entries))})
+    return flag_fingerprints(table)
+
+
+def published_record(spec: str, protocol: str) -> Published:
+    """The paper's numbers of a whole record's cell (the backbone and design tables), or none."""
+    if (spec, protocol) in paper.backbones():
+        return paper.backbones()[(spec, protocol)]
+    suite = _suite("paper_design")
+    if spec in suite.methods and protocol in suite.protocols:
+        choice = paper.design_choices().get(_variant_number(spec, "design"))
+        return choice.published if choice else NOT_PUBLISHED
+    return NOT_PUBLISHED
 
 
 def season_groups(protocol: str) -> list[tuple[str, tuple[str, ...]]]:
@@ -272,20 +387,25 @@ def _seasons(name: str, suite_name: str, title: str) -> Callable[[Inputs, bool],
         cells = Cells(inputs)
         labels = [label for label, _ in season_groups(proto)]
         table = Table(name, f"{title} on {proto} (paper: {suite.paper_table.removesuffix('.csv')})",
-                      [Column("method", "method"), Column("trained_on", "trained on"),
+                      [Column("method", "method"), Column("trained_on", NOT_TRAINED_GROUP),
                        Column("tested_on", "tested on"), *comparison_columns(ci), *RECORD_COLUMNS],
-                      notes=standard_notes(ci))
+                      notes=[*standard_notes(ci),
+                             f"{NOT_TRAINED_GROUP}: the group a learned method was trained on, "
+                             "which is also the database searched; for a method that is not "
+                             "trained (scan_context, fpfh, random) it is only the database."],
+                      group="trained_on")
         others = [s for s in cells.specs_on(suite.protocols) if s not in suite.methods]
         for spec in (*suite.methods, *others):
             published = paper.seasons(name) if spec in suite.methods else {}
-            for entry in cells.of(spec, proto):
+            entries = cells.of(spec, proto)
+            for entry in entries:
                 for train in labels:
                     for test in labels:
                         est = _estimate(entry, ci, f"{train}->{test}")
                         table.rows.append({"method": spec, "trained_on": train, "tested_on": test,
                                            **comparison(entry, est, published.get(
                                                (train, test), NOT_PUBLISHED), ci)})
-        return table
+        return add_notes(flag_fingerprints(table), random_chance_note(cells.entries_on(proto)))
 
     return build
 
@@ -297,7 +417,7 @@ packages = _seasons("packages", "paper_packages",
 
 def records(inputs: Inputs, ci: bool) -> Table:
     table = Table("records", "The records this report reads",
-                  [Column("record", "record"), Column("method", "method"),
+                  [Column("record", "record", "ref"), Column("method", "method"),
                    Column("protocol", "protocol"), Column("dataset", "dataset"),
                    Column("data", "data"), Column("fingerprint", "fingerprint"),
                    Column("recipe", "recipe"), Column("config", "config hash"),
