@@ -100,7 +100,7 @@ def test_every_table_compiles_with_pdflatex(sample_report, tmp_path):
     assert "\\begin{table}" in records
     doc = tmp_path / "tables.tex"
     doc.write_text("\\documentclass{article}\n\\usepackage[margin=2cm]{geometry}\n"
-                   "\\usepackage{booktabs,longtable,pdflscape}\n\\begin{document}\n"
+                   "\\usepackage{booktabs,longtable,pdflscape,array}\n\\begin{document}\n"
                    + "".join(f"\\input{{{p}}}\n\\clearpage\n" for p in inputs)
                    + "\\end{document}\n")
     done = subprocess.run([pdflatex, "-interaction=nonstopmode", "-halt-on-error", doc.name],
