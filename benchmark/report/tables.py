@@ -155,6 +155,9 @@ def seed_spread(entries: list[Entry | None]) -> str | None:
             f"{rounded(values[-1]):.{DECIMALS}f} over seeds {', '.join(map(str, sorted(seeds)))}")
 
 
+OTHER_TWIN = "another twin"
+
+
 def flag_fingerprints(table: Table) -> Table:
     """Note the rows whose record was made on another twin (dataset fingerprint) than the table's
     twin of that dataset: the one most of its twin records were made on (on a tie, the twin of
@@ -171,7 +174,7 @@ def flag_fingerprints(table: Table) -> Table:
             continue
         fingerprint = str(entry.record["dataset"]["fingerprint"])
         if fingerprint != usual[entry.dataset]:
-            flag = (f"another twin: fingerprint {fingerprint[:12]}, not this table's "
+            flag = (f"{OTHER_TWIN}: fingerprint {fingerprint[:12]}, not this table's "
                     f"{usual[entry.dataset][:12]}")
             row["notes"] = ", ".join(n for n in (row.get("notes"), flag) if n)
     return table
