@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from vinebench import results
-from vinebench.report.budget import budget, figure_name, points, trend
+from vinebench.report.budget import budget, figure_name, plan_clouds, points, trend
 from vinebench.report.build import build_report
 from vinebench.report.inputs import collect
 from vinebench.report.seeds import seed_groups, seeds
@@ -89,7 +89,7 @@ def test_the_budget_study_draws_the_points_and_says_how_the_gap_moves(tmp_path):
     assert trend(found) == ("From 3 to 12 epochs the Recall@1 gap of minkunext_vine over minkunext "
                             "flips: -5.00 to +8.00 points.")
     notes = " ".join(budget(inputs, False).notes)
-    assert "200 epochs x the cell's training scans = 2,000 clouds" in notes
+    assert "200 epochs over the cell's training scans = 2,000 clouds" in notes
     assert "waits for" not in notes
     report = build_report([root], tmp_path / "reports", only=["budget"], formats=("md", "png", "pdf"))
     written = {p.name for p in report.written}
@@ -107,3 +107,34 @@ def test_without_budget_records_the_report_names_what_it_waits_for(tmp_path):
     assert "blt/blt_zones/minkunext_vine-epochs6.json" in text
     assert "blt/blt_zones/minkunext_vine.json" not in text  # that one is there
     assert "blt/blt_zones/minkunext.json" in text
+
+
+def test_a_quadruplet_plan_draws_every_tuples_clouds_up_to_its_cap():
+    settings = {"epochs": 3, "batch_size": 88, "max_batches": 4,
+                "quadruplets": {"positives": 2, "negatives": 18}}
+    # capped: 4 batches of 88 clouds an epoch; uncapped: 1,000 tuples of 2 + 2 + 18 clouds
+    assert plan_clouds(settings, 1000) == 3 * 4 * 88
+    assert plan_clouds(settings, 1000, capped=False) == 3 * 1000 * 22
+    assert plan_clouds({"epochs": 2, "batch_size": 256, "max_batches": None}, 1000) == 2000
+
+
+def test_a_cell_trained_with_several_seeds_shows_its_spread_beside_the_interval(tmp_path):
+    from vinebench.report.leaderboard import leaderboard
+    from vinebench.report.tables import TABLES
+
+    root = tmp_path / "results"
+    recall = {42: 60.0, 7: 62.5, 1234: 61.0}  # R@1 = R@1%: every hit is the first retrieved
+    for seed, r1 in recall.items():
+        save(root, learned("minkunext", "blt_zones", r1, seed), "" if seed == 42 else f"-seed{seed}")
+    save(root, learned("minkunext_vine", "blt_zones", 50.0))
+    inputs = collect([root])
+    expected = (f"seed spread R@1% {min(recall.values()):.2f} to {max(recall.values()):.2f} over "
+                "seeds 7, 42, 1234 (seeds table)")
+    table = TABLES["backbones"](inputs, True)
+    notes = {(r["method"], r["record"]): r["notes"] for r in table.rows if r["record"]}
+    assert sum(expected in n for (m, _), n in notes.items() if m == "minkunext") == 3
+    assert not any("seed spread" in n for (m, _), n in notes.items() if m == "minkunext_vine")
+    (ci_note,) = [n for n in table.notes if n.startswith("95% CI")]
+    assert "training seeds" in ci_note and "seeds table" in ci_note
+    board = {r["record"]: r["notes"] for r in leaderboard(inputs, True).rows}
+    assert sum(n.endswith(expected) for n in board.values()) == 3

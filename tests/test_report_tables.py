@@ -278,3 +278,7 @@ def test_intervals_say_what_they_resample_and_random_gives_its_chance_level(tmp_
     (chance,) = [n for n in table.notes if n.startswith("Random's Recall@1%")]
     # zone_record: databases of 250 scans, top 1% = 2 scans, Random's R@1% = 87.5
     assert "tempo_livox_zones 87.50 (databases of 250 scans, top 2)" in chance
+    from vinebench.report.leaderboard import leaderboard
+
+    board = leaderboard(collect([root]), True)
+    assert chance in board.notes and any(n.startswith("95% CI") for n in board.notes)

@@ -18,6 +18,7 @@ from vinebench.hashing import config_hash
 from vinebench.report.aggregate import estimate
 from vinebench.report.figures import Figure, _figure, draw
 from vinebench.report.inputs import Entry, Inputs
+from vinebench.report.style import method_style, protocol_title
 from vinebench.report.tables import Column, Table
 
 SUITE = "budget_blt"
@@ -45,13 +46,24 @@ def figure_name() -> str:
     return f"budget-{protocol}"
 
 
+def plan_clouds(settings: dict, train_scans: int, capped: bool = True) -> int:
+    """The clouds a training plan's settings draw from `train_scans` training scans: epochs x the
+    clouds of an epoch (every scan once, or for quadruplet training every tuple's clouds; at most
+    max_batches x batch_size clouds when `capped` and the plan caps its batches)."""
+    q = settings.get("quadruplets")
+    epoch = train_scans * ((2 + q["positives"] + q["negatives"]) if q else 1)
+    if capped and settings.get("max_batches"):
+        epoch = min(epoch, settings["max_batches"] * settings["batch_size"])
+    return int(settings["epochs"] * epoch)
+
+
+def train_scans(record: dict) -> int:
+    return sum(split.get("train") or 0 for split in record["splits"])
+
+
 def planned_clouds(record: dict) -> int:
-    """The clouds a record's training drew, from its plan: epochs x the batches an epoch keeps
-    (all of the training scans, or max_batches batches when fewer) x the batch size."""
-    s = record["training"]["plan"]["settings"]
-    scans = sum(split["train"] for split in record["splits"])
-    per_epoch = scans if not s.get("max_batches") else min(scans, s["max_batches"] * s["batch_size"])
-    return int(s["epochs"] * per_epoch)
+    """The clouds a record's training drew, from its plan (`plan_clouds` of its training scans)."""
+    return plan_clouds(record["training"]["plan"]["settings"], train_scans(record))
 
 
 def _chain_key(record: dict) -> str:
@@ -92,12 +104,13 @@ def points(inputs: Inputs) -> dict[str, list[Point]]:
 
 
 def paper_budget(spec: str, record: dict) -> tuple[int, int]:
-    """(the paper recipe's epochs for `spec`, those x the cell's training scans)."""
+    """(the paper recipe's epochs for `spec`, the clouds it draws from the cell's training scans)."""
+    from dataclasses import asdict
+
     from vinebench.train.recipes import recipe
 
-    epochs = recipe("paper").plan(spec).settings.epochs
-    scans = sum(split["train"] for split in record["splits"])
-    return epochs, epochs * scans
+    settings = asdict(recipe("paper").plan(spec).settings)
+    return settings["epochs"], plan_clouds(settings, train_scans(record), capped=False)
 
 
 def trend(found: dict[str, list[Point]]) -> str | None:
@@ -152,12 +165,13 @@ def budget(inputs: Inputs, ci: bool) -> Table:
                                "clouds": f"~{p.clouds:,}" if p.estimated else f"{p.clouds:,}",
                                "r1": p.r1, "r1pct": p.r1pct, "record": p.entry.ref})
         epochs, clouds = paper_budget(spec, pts[0].entry.record)
-        table.notes.append(f"{spec}: the paper's budget is {epochs} epochs x the cell's training "
-                           f"scans = {clouds:,} clouds; the largest here is {pts[-1].clouds:,} "
+        table.notes.append(f"{spec}: the paper's budget is {epochs} epochs over the cell's "
+                           f"training scans = {clouds:,} clouds; the largest here is {pts[-1].clouds:,} "
                            f"({pts[-1].clouds / clouds:.2%} of it).")
     if any(p.estimated for pts in found.values() for p in pts):
         table.notes.append("~: counted from the plan (the record predates the training clouds "
-                           "count): epochs x min(training scans, max batches x batch size).")
+                           "count): epochs x min(the clouds of the training scans, max batches x "
+                           "batch size), a scan's clouds being its tuple's for quadruplet training.")
     sentence = trend(found)
     if sentence is not None:
         table.notes.append(sentence)
@@ -181,7 +195,7 @@ def figures(inputs: Inputs) -> list[Figure]:
     if not has_figure(found):
         return []
     (protocol,) = _suite().protocols
-    title = f"Test Recall@1 against training clouds on {protocol}"
+    title = f"{protocol_title(protocol)}: test Recall@1 against training clouds"
     return [Figure(figure_name(), title, draw(_plot, title, found))]
 
 
@@ -189,9 +203,10 @@ def _plot(title: str, found: dict[str, list[Point]]):
     fig = _figure(7.5, 4.8)
     ax = fig.subplots()
     for i, (spec, pts) in enumerate(found.items()):
-        colour = f"C{i}"
-        ax.plot([p.clouds for p in pts], [p.r1 for p in pts], marker="o", color=colour,
-                linewidth=1.6, label=spec)
+        style = method_style(spec)
+        colour = style.colour
+        ax.plot([p.clouds for p in pts], [p.r1 for p in pts], linewidth=1.6, label=spec,
+                **style.line())
         for p in pts:
             ax.annotate(f"{p.epochs} ep", (p.clouds, p.r1), textcoords="offset points",
                         xytext=(4, 4), fontsize=7.5, color=colour)

@@ -13,7 +13,8 @@ from vinebench.report.figures import Figure
 from vinebench.report.inputs import PAPER_RECIPE, Entry, Inputs
 from vinebench.report.render import cell_text, html_table
 from vinebench.report.summary import Summary
-from vinebench.report.tables import (Column, Table, published_record, record_details, rounded,
+from vinebench.report.tables import (Column, Table, add_notes, published_record,
+                                     random_chance_note, record_details, rounded, seed_spreads,
                                      standard_notes)
 
 FAMILIES = {"zones": "zones", "run_held_out": "run2-held-out", "one_in_one_out": "one-in-one-out",
@@ -48,6 +49,7 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
                                   "paper, Δ: the paper's numbers where it publishes the record's "
                                   "whole cell (the backbone and design-choice tables)."])
     rows = []
+    spreads = seed_spreads(inputs)
     for entry in inputs.entries:
         est = estimate(entry.record, ci=ci)
         row = {"record": entry.ref, "method": entry.spec, "protocol": entry.protocol,
@@ -55,7 +57,9 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
                "family": FAMILIES.get(entry.family, entry.family),
                "data": "synthetic" if entry.synthetic else "real",
                "recipe": entry.recipe or "-", "_entry": entry, "file": entry.source,
-               "notes": "no per-query ranks (schema 1)" if ci and ci_unavailable(entry.record) else ""}
+               "notes": ", ".join(n for n in (
+                   "no per-query ranks (schema 1)" if ci and ci_unavailable(entry.record) else "",
+                   spreads.get(entry.ref, "")) if n)}
         if est is not None:
             row |= {"r1": est.r1, "r1pct": est.r1pct, "r5": est.recall_at[4],
                     "r25": est.recall_at[24], "mrr": est.mrr,
@@ -70,6 +74,7 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
         rows.append(row)
     rows.sort(key=lambda r: (r["protocol"], r.get("r1") is None, -(r.get("r1") or 0.0),
                              r["method"], r["_entry"].key))
+    add_notes(table, random_chance_note(inputs.entries))
     if any(r["notes"] for r in rows):
         table.columns.append(Column("notes", "notes"))
     table.rows = rows

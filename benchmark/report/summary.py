@@ -18,6 +18,7 @@ import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from vinebench.report.budget import plan_clouds, train_scans
 from vinebench.report.figures import Pair
 from vinebench.report.inputs import Entry, Inputs
 from vinebench.report.tables import PAPER_TABLES, Column, Table
@@ -247,12 +248,14 @@ def _protocol_of(table: Table) -> str:
 
 
 def hardness(tables: Sequence[Table]) -> list[Hardness]:
+    from vinebench.report.style import dataset_title
+
     deltas: dict[tuple[str, str], list[float]] = {}
     for table in tables:
         for row in table.rows:
             if _learned(row["method"]) or row["method"] == NOT_RANKED:
                 continue
-            dataset = row.get("dataset") or table.name
+            dataset = row.get("dataset") or dataset_title(_protocol_of(table))
             for key, metric in (("r1pct", "R@1%"), ("r1", "R@1")):
                 delta = row.get(f"{key}_delta")
                 if delta is not None:
@@ -260,16 +263,6 @@ def hardness(tables: Sequence[Table]) -> list[Hardness]:
                     deltas.setdefault(("all", metric), []).append(delta)
     order = sorted(deltas, key=lambda k: (k[0] == "all", k[0], k[1] != "R@1%"))
     return [Hardness(d, m, statistics.median(deltas[(d, m)]), len(deltas[(d, m)])) for d, m in order]
-
-
-def _training_clouds(settings: dict, train_scans: int, capped: bool = True) -> int:
-    q = settings.get("quadruplets")
-    unit = (2 + q["positives"] + q["negatives"]) if q else 1
-    epoch = train_scans * unit
-    cap = settings.get("max_batches")
-    if capped and cap:
-        epoch = min(epoch, cap * settings["batch_size"])
-    return settings["epochs"] * epoch
 
 
 def budget(entries: Sequence[Entry]) -> list[Budget]:
@@ -282,11 +275,11 @@ def budget(entries: Sequence[Entry]) -> list[Budget]:
         if not entry.learned:
             continue
         settings = ((entry.record.get("training") or {}).get("plan") or {}).get("settings")
-        train = max((s.get("train") or 0 for s in entry.record["splits"]), default=0)
+        train = train_scans(entry.record)
         paper_settings = asdict(get_recipe("paper").plan(entry.spec).settings)
         share = None
         if settings and train:
-            share = 100.0 * _training_clouds(settings, train) / _training_clouds(
+            share = 100.0 * plan_clouds(settings, train) / plan_clouds(
                 paper_settings, train, capped=False)
         groups.setdefault((entry.spec, entry.recipe or "unknown"), []).append(
             (settings["epochs"] if settings else None, share, paper_settings["epochs"]))

@@ -68,7 +68,7 @@ RECORD_COLUMNS = [Column("record", "record", "ref"), Column("notes", "notes")]
 
 
 def comparison(entry: Entry | None, est: Estimate | None, published: Published,
-               ci: bool, spread: str | None = None) -> dict:
+               ci: bool, spreads: dict[str, str] | None = None) -> dict:
     """The metric and record cells of one row."""
     row: dict = {}
     for key, _ in METRICS:
@@ -87,8 +87,8 @@ def comparison(entry: Entry | None, est: Estimate | None, published: Published,
         notes.append("nothing evaluated in this cell")
     if ci and entry is not None and est is not None and ci_unavailable(entry.record):
         notes.append("no per-query ranks (schema 1)")
-    if entry is not None and spread:
-        notes.append(spread)
+    if entry is not None and entry.ref in (spreads or {}):
+        notes.append(spreads[entry.ref])
     row["notes"] = ", ".join(notes)
     return row
 
@@ -112,7 +112,8 @@ def interval_note() -> str:
             "is resampled in each of them independently, as if the pairs shared no query scans. "
             "It leaves out the variation between training seeds (each learned cell is one trained "
             "network): a retrained network can differ by more than the interval. Where a cell has "
-            "records of several training seeds, their spread is given in the notes.")
+            "records of several training seeds, their Recall@1% range is given in its notes, "
+            "beside the interval, and the seeds table compares the methods over the seeds.")
 
 
 def random_chance_note(entries: list[Entry]) -> str | None:
@@ -140,19 +141,19 @@ def random_chance_note(entries: list[Entry]) -> str | None:
             "Chance level per protocol (Random's Recall@1%): " + "; ".join(levels) + ".")
 
 
-def seed_spread(entries: list[Entry | None]) -> str | None:
-    """The Recall@1% range over the records of one cell trained with different seeds."""
-    seeds: dict[int, float] = {}
-    for entry in entries:
-        seed = ((entry.record.get("training") or {}).get("seed") if entry is not None else None)
-        est = estimate(entry.record) if entry is not None and seed is not None else None
-        if est is not None:
-            seeds.setdefault(seed, est.r1pct)
-    if len(seeds) < 2:
-        return None
-    values = sorted(seeds.values())
-    return (f"seed spread R@1% {rounded(values[0]):.{DECIMALS}f} to "
-            f"{rounded(values[-1]):.{DECIMALS}f} over seeds {', '.join(map(str, sorted(seeds)))}")
+def seed_spreads(inputs: Inputs) -> dict[str, str]:
+    """The seed-spread note of each record in a group of the seeds table (records of one cell
+    that differ in their training seed alone), by record reference."""
+    from vinebench.report.seeds import seed_groups
+
+    notes = {}
+    for group in seed_groups(inputs):
+        values = group.values["r1pct"]
+        note = (f"seed spread R@1% {rounded(float(values.min())):.{DECIMALS}f} to "
+                f"{rounded(float(values.max())):.{DECIMALS}f} over seeds "
+                f"{', '.join(map(str, group.seeds))} (seeds table)")
+        notes |= dict.fromkeys(group.refs, note)
+    return notes
 
 
 OTHER_TWIN = "another twin"
@@ -248,14 +249,14 @@ def backbones(inputs: Inputs, ci: bool) -> Table:
                   [Column("method", "method"), Column("dataset", "dataset"), *comparison_columns(ci),
                    *RECORD_COLUMNS], notes=standard_notes(ci))
     others = [s for s in cells.specs_on(suite.protocols) if s not in suite.methods]
+    spreads = seed_spreads(inputs)
     for spec in (*suite.methods, *others):
         for proto in suite.protocols:
             published = paper.backbones().get((spec, proto), NOT_PUBLISHED)
-            entries = cells.of(spec, proto)
-            for entry in entries:
+            for entry in cells.of(spec, proto):
                 table.rows.append({"method": spec, "dataset": ZONE_DATASETS[proto],
                                    **comparison(entry, _estimate(entry, ci), published, ci,
-                                                seed_spread(entries))})
+                                                spreads)})
     chance = [e for proto in suite.protocols for e in cells.entries_on(proto)]
     return add_notes(flag_fingerprints(table), random_chance_note(chance))
 
@@ -350,18 +351,18 @@ def design(inputs: Inputs, ci: bool) -> Table:
                    Column("quantization", "quantization"), Column("normalization", "normalization"),
                    *comparison_columns(ci), *RECORD_COLUMNS], notes=standard_notes(ci))
     choices = paper.design_choices()
+    spreads = seed_spreads(inputs)
     for spec in suite.methods:
         number = _variant_number(spec, "design")
         choice = choices.get(number)
         described = ({"loss": choice.loss, "dims": choice.dims, "second": choice.second_descriptor,
                       "quantization": choice.quantization, "normalization": choice.normalization}
                      if choice is not None else {})
-        entries = cells.of(spec, proto)
-        for entry in entries:
+        for entry in cells.of(spec, proto):
             table.rows.append({"id": number, "method": spec, **described,
                                **comparison(entry, _estimate(entry, ci),
                                             choice.published if choice else NOT_PUBLISHED, ci,
-                                            seed_spread(entries))})
+                                            spreads)})
     return flag_fingerprints(table)
 
 
