@@ -98,6 +98,8 @@ def test_every_table_compiles_with_pdflatex(sample_report, tmp_path):
     assert "95\\% CI" not in no_ci and "R@1\\% paper" in no_ci
     records = (sample_report / "tables" / "records.tex").read_text()
     assert "\\begin{table}" in records
+    seeds = (sample_report / "tables" / "seeds.tex").read_text()  # no rows yet: header and notes
+    assert "\\begin{tabular}" in seeds and "No cell has records of several training seeds" in seeds
     doc = tmp_path / "tables.tex"
     doc.write_text("\\documentclass{article}\n\\usepackage[margin=2cm]{geometry}\n"
                    "\\usepackage{booktabs,longtable,pdflscape,array}\n\\begin{document}\n"

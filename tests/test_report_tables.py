@@ -282,3 +282,11 @@ def test_intervals_say_what_they_resample_and_random_gives_its_chance_level(tmp_
 
     board = leaderboard(collect([root]), True)
     assert chance in board.notes and any(n.startswith("95% CI") for n in board.notes)
+
+
+def test_latency_is_labelled_by_device_and_threads():
+    from vinebench.report.style import device_label
+
+    assert device_label("cpu (1 threads)") == "CPU, 1 thread"
+    assert device_label("cpu (11 threads)") == "CPU, 11 threads"
+    assert device_label("cuda (NVIDIA H100 80GB HBM3)") == "CUDA, NVIDIA H100 80GB HBM3"

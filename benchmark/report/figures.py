@@ -13,7 +13,7 @@ import numpy as np
 from vinebench.report import paper
 from vinebench.report.aggregate import estimate
 from vinebench.report.inputs import PAPER_RECIPE, Entry, LatencyRun
-from vinebench.report.style import dataset_colour, method_style, protocol_title
+from vinebench.report.style import dataset_colour, device_label, method_style, protocol_title
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure as MplFigure
@@ -264,13 +264,6 @@ def twin_vs_paper(pairs: Sequence[Pair]):
 
 
 # ---- latency ------------------------------------------------------------------------------------
-def device_label(device: str) -> str:
-    """'cpu (1 threads)' -> 'CPU, 1 thread'; 'cuda (NVIDIA H100)' -> 'CUDA, NVIDIA H100'."""
-    name, _, detail = device.partition(" (")
-    detail = detail.removesuffix(")").replace("1 threads", "1 thread")
-    return f"{name.upper()}, {detail}" if detail else name.upper()
-
-
 def latency(runs: Sequence[LatencyRun]):
     fig = _figure(7.5, 4.8)
     ax = fig.subplots()

@@ -129,7 +129,7 @@ def latex(table: Table) -> str:
         for row in table.rows:
             groups.setdefault(None if table.group is None else str(row.get(table.group)),
                               []).append(row)
-        for n, (value, rows) in enumerate(groups.items(), 1):
+        for n, (value, rows) in enumerate((groups or {None: []}).items(), 1):
             title = table.title if value is None else f"{table.title}: " \
                 f"{next(c.title for c in table.columns if c.key == table.group)} {value}"
             label = table.name if value is None else f"{table.name}-{value}"
@@ -138,7 +138,7 @@ def latex(table: Table) -> str:
                       f"\\label{{tab:vinebench-{label}}}",
                       f"\\begin{{tabular}}{{{spec}}}", r"\toprule", head, r"\midrule",
                       *(_tex_row(table, row) for row in rows), r"\bottomrule", r"\end{tabular}"]
-            if notes and n == len(groups):
+            if notes and n == max(len(groups), 1):
                 lines += [r"\par\smallskip\footnotesize", r"\begin{minipage}{\linewidth}", *notes,
                           r"\end{minipage}"]
             lines.append(r"\end{table}")

@@ -7,6 +7,7 @@ else a colour and marker chosen from its name, so that it keeps them from one re
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from vinebench.hashing import config_hash
@@ -81,3 +82,10 @@ def protocol_title(protocol: str) -> str:
 def dataset_colour(dataset: str) -> str:
     return DATASET_COLOURS.get(dataset, _SPARE_COLOURS[int(config_hash(dataset, 8), 16)
                                                       % len(_SPARE_COLOURS)])
+
+
+def device_label(device: str) -> str:
+    """'cpu (1 threads)' -> 'CPU, 1 thread'; 'cuda (NVIDIA H100)' -> 'CUDA, NVIDIA H100'."""
+    name, _, detail = device.partition(" (")
+    detail = re.sub(r"\b1 threads\b", "1 thread", detail.removesuffix(")"))
+    return f"{name.upper()}, {detail}" if detail else name.upper()

@@ -19,6 +19,7 @@ from vinebench.report import paper
 from vinebench.report.aggregate import CI_RESAMPLES, Estimate, ci_unavailable, estimate
 from vinebench.report.inputs import Entry, Inputs
 from vinebench.report.paper import NOT_PUBLISHED, Published
+from vinebench.report.style import device_label
 
 Kind = str  # text | number | delta | interval | count | ref (a record reference, #n)
 ZONE_DATASETS = {"blt_zones": "BLT", "tempo_velo_zones": "TEMPO-VINE Velodyne",
@@ -450,7 +451,8 @@ def record_details(entry: Entry) -> dict:
 
 def latency(inputs: Inputs, ci: bool) -> Table:
     table = Table("latency", "Embedding latency per cloud (`vinebench bench latency`)",
-                  [Column("method", "method"), Column("device", "device"), Column("input", "input"),
+                  [Column("method", "method"), Column("device", "device, threads"),
+                   Column("input", "input"),
                    Column("points", "points", "count"), Column("median_ms", "median (ms)", "number"),
                    Column("min_ms", "min (ms)", "number"), Column("source", "file")],
                   notes=[f"paper ({paper.PAPER}): " + "; ".join(
@@ -458,7 +460,8 @@ def latency(inputs: Inputs, ci: bool) -> Table:
                       f"{p.points_to:,} points on an {p.device}" for p in paper.latency()) + "."])
     for run in inputs.latency:
         for row in sorted(run.rows, key=lambda r: (r["method"], r.get("device", ""), r["points"])):
-            table.rows.append({"method": row["method"], "device": str(row.get("device", "-")),
+            table.rows.append({"method": row["method"],
+                               "device": device_label(str(row.get("device", "-"))),
                                "input": str(row.get("input", "-")), "points": row["points"],
                                "median_ms": row["median_ms"], "min_ms": row.get("min_ms"),
                                "source": run.source})
