@@ -135,6 +135,7 @@ def test_banner_and_summary_come_before_any_figure_and_the_method_column_stays(
     browser.set_window_size(width, height)
     browser.get((sample_report / "index.html").as_uri())
     inner = browser.execute_script("return window.innerWidth")
+    assert (inner < 700) == (width < 700)  # the phone's layout at 390 px, the desktop's at 1400
     banner = browser.find_element(By.ID, "banner")
     assert "synthetic twin" in banner.text and "cpu" in banner.text
     assert browser.execute_script("return arguments[0].getBoundingClientRect().top", banner) < height / 3

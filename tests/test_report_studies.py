@@ -107,6 +107,9 @@ def test_without_budget_records_the_report_names_what_it_waits_for(tmp_path):
     assert "blt/blt_zones/minkunext_vine-epochs6.json" in text
     assert "blt/blt_zones/minkunext_vine.json" not in text  # that one is there
     assert "blt/blt_zones/minkunext.json" in text
+    # and the summary's list of figures not drawn yet names it with the same records
+    (waiting,) = [line for line in text.splitlines() if line.startswith("- `budget-blt_zones")]
+    assert "blt/blt_zones/minkunext_vine-epochs6.json" in waiting and "suite run budget_blt" in waiting
 
 
 def test_a_quadruplet_plan_draws_every_tuples_clouds_up_to_its_cap():

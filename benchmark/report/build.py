@@ -202,6 +202,11 @@ def waiting_figures(inputs: Inputs, parts: Sequence[str], summary: Summary
             out.append((f"the {figs.DIFFERENCE} heatmap of {suite.methods[0]} on "
                         f"{suite.protocols[0]}",
                         "a record of " + ", ".join(f"{m} on {p}" for m, p in missing)))
+    found = budget.points(inputs)
+    if "budget" in parts and not budget.has_figure(found):
+        out.append((f"{budget.figure_name()} (the training budget study)",
+                    "the records " + ", ".join(budget.waiting_for(found))
+                    + f" (`vinebench suite run {budget.SUITE} --out results/twin`)"))
     if "latency" in parts and not inputs.latency:
         out.append(("latency", "a `vinebench bench latency` output in a results folder"))
     if set(parts) & set(PAPER_TABLES) and not summary.pairs:
