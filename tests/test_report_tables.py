@@ -290,3 +290,21 @@ def test_latency_is_labelled_by_device_and_threads():
     assert device_label("cpu (1 threads)") == "CPU, 1 thread"
     assert device_label("cpu (11 threads)") == "CPU, 11 threads"
     assert device_label("cuda (NVIDIA H100 80GB HBM3)") == "CUDA, NVIDIA H100 80GB HBM3"
+
+
+def test_every_method_keeps_one_style_and_the_studies_variants_are_told_apart():
+    from vinebench.protocols.suites import SUITES
+    from vinebench.report.style import RANDOM, method_style, protocol_title
+
+    assert method_style("random") == RANDOM and RANDOM.linestyle == "--" and RANDOM.colour == "#7f7f7f"
+    base = ("pointnetvlad", "lpdnet", "scan_context", "fpfh", "minkloc3dv2", "minkunext",
+            "minkunext_vine", "random")
+    assert len({(method_style(m).colour, method_style(m).marker) for m in base}) == len(base)
+    for suite in ("paper_design", "paper_dimensionality"):
+        variants = [m for m in SUITES[suite].methods if "+" in m]
+        assert len({method_style(m).colour for m in variants}) == len(variants), suite
+        assert all(method_style(m).marker == method_style(m.partition("+")[0]).marker
+                   for m in variants)
+    assert method_style("my_plugin") == method_style("my_plugin")  # from its name, every time
+    assert protocol_title("tempo_livox_zones") == "TEMPO-VINE Livox, zones"
+    assert protocol_title("some_protocol") == "some_protocol"

@@ -1,8 +1,9 @@
 """How every figure of the report draws a method, a dataset and a protocol: one fixed colour and
 marker per method (Random dashed grey), one colour per dataset, and readable names.
 
-A method the table below does not know (a plugin, a variant) takes its base method's style, or
-else a colour and marker chosen from its name, so that it keeps them from one report to the next.
+A method the table below does not know takes its base method's marker with a colour of its own
+(a design choice or output size of the paper's studies: a colour of its study's), or else a
+colour and marker chosen from its name, so that it keeps them from one report to the next.
 """
 
 from __future__ import annotations
@@ -48,13 +49,33 @@ PROTOCOL_KINDS: dict[str, str] = {"zones": "zones", "months": "months",
                                   "oioo": "one in, one out"}
 
 
+# The paper's studies draw their variants together, so each gets a colour of its own: design
+# choices 1-9 nine distinct hues (grey left to Random), output sizes a sequence from large to small.
+DESIGN_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+                  "#bcbd22", "#17becf")
+DIM_COLOURS = {256: "#0d0887", 192: "#5302a3", 128: "#8b0aa5", 64: "#b83289", 32: "#db5c68",
+               16: "#f48849"}
+
+
+def _study_colour(variant: str) -> str | None:
+    found = re.fullmatch(r"(design|dim)(\d+)", variant)
+    if found is None:
+        return None
+    number = int(found.group(2))
+    if found.group(1) == "design":
+        return DESIGN_COLOURS[number - 1] if 1 <= number <= len(DESIGN_COLOURS) else None
+    return DIM_COLOURS.get(number)
+
+
 def method_style(spec: str) -> MethodStyle:
-    base = spec.partition("+")[0]
+    base, _, variant = spec.partition("+")
     if spec in METHODS:
         return METHODS[spec]
     if base in METHODS and base == spec:
         return METHODS[base]
     number = int(config_hash(spec, 8), 16)
+    if base in METHODS and _study_colour(variant):  # a variant of the paper's studies
+        return MethodStyle(_study_colour(variant), METHODS[base].marker, METHODS[base].linestyle)
     if base in METHODS:  # a variant: its base's marker, another colour
         return MethodStyle(_SPARE_COLOURS[number % len(_SPARE_COLOURS)], METHODS[base].marker,
                            METHODS[base].linestyle)
