@@ -232,6 +232,9 @@ def test_tex_sets_quotes_and_minus_signs_and_every_format_rounds_alike():
     from vinebench.report.render import cell_text, fixed, tex_cell, tex_escape
 
     assert tex_escape('the "paper" - ours_1') == "the ``paper'' $-$ ours\\_1"
+    assert tex_escape("'synthetic twin': the method's ('—')") == "`synthetic twin': the method's (`--')"
+    assert tex_escape("run `vinebench suite run seed_spread` - once") == (
+        "run \\texttt{vinebench suite run seed\\_spread} $-$ once")
     assert tex_cell(-38.004, "delta") == "$-$38.00" and tex_cell(11.284, "delta") == "+11.28"
     assert tex_cell(Interval(-1.5, 2.0), "interval") == "[$-$1.50, 2.00]"
     assert tex_cell(None, "delta") == "--" and tex_cell("1-9", "text") == "1-9"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import html
 import io
+import re
 
 from vinebench.report.aggregate import Interval
 from vinebench.report.tables import DECIMALS, Column, Table
@@ -76,17 +77,29 @@ _TEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "
                 ">": r"\textgreater{}"}
 
 
+_CODE_SPAN = re.compile(r"`([^`]+)`")
+
+
 def tex_escape(text: str) -> str:
-    """Text as TeX sets it: special characters escaped, "quoted" as ``quoted'', and a spaced
-    hyphen between words (ours - paper) as a minus sign."""
+    """Text as TeX sets it: special characters escaped, "quoted" as ``quoted'' and 'quoted' as
+    `quoted', a Markdown `code span` in typewriter type, and a spaced hyphen between words
+    (ours - paper) as a minus sign."""
+    parts = _CODE_SPAN.split(text)  # odd parts: the insides of code spans
+    return "".join(rf"\texttt{{{_tex_text(part)}}}" if i % 2 else _tex_text(part)
+                   for i, part in enumerate(parts)).replace(" - ", " $-$ ")
+
+
+def _tex_text(text: str) -> str:
     out, opening = [], True
-    for ch in text:
+    for i, ch in enumerate(text):
         if ch == '"':
             out.append("``" if opening else "''")
             opening = not opening
+        elif ch == "'" and (i == 0 or text[i - 1] in " ([/"):  # an opening single quote
+            out.append("`")
         else:
             out.append(_TEX_SPECIAL.get(ch, ch))
-    return "".join(out).replace(" - ", " $-$ ")
+    return "".join(out)
 
 
 def tex_cell(value, kind: str) -> str:
