@@ -233,6 +233,9 @@ def test_tex_sets_quotes_and_minus_signs_and_every_format_rounds_alike():
 
     assert tex_escape('the "paper" - ours_1') == "the ``paper'' $-$ ours\\_1"
     assert tex_escape("'synthetic twin': the method's ('—')") == "`synthetic twin': the method's (`--')"
+    from vinebench.report.render import html_text
+
+    assert html_text("run `a<b` & `c`") == "run <code>a&lt;b</code> &amp; <code>c</code>"
     assert tex_escape("run `vinebench suite run seed_spread` - once") == (
         "run \\texttt{vinebench suite run seed\\_spread} $-$ once")
     assert tex_cell(-38.004, "delta") == "$-$38.00" and tex_cell(11.284, "delta") == "+11.28"

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from vinebench.report.aggregate import ci_unavailable, estimate
 from vinebench.report.figures import Figure
 from vinebench.report.inputs import PAPER_RECIPE, Entry, Inputs
-from vinebench.report.render import cell_text, html_table
+from vinebench.report.render import cell_text, html_table, html_text
 from vinebench.report.summary import Summary
 from vinebench.report.tables import (Column, Table, add_notes, published_record,
                                      random_chance_note, record_details, rounded, seed_spreads,
@@ -218,10 +218,10 @@ def summary_html(summary: Summary, pending: Sequence[tuple[str, str]]) -> str:
     for table in summary.tables():
         parts.append(f"<h3>{esc(table.title)}</h3>"
                      f'<div class="scroll">{html_table(table)}</div>'
-                     + "".join(f'<p class="note">{esc(n)}</p>' for n in table.notes))
+                     + "".join(f'<p class="note">{html_text(n)}</p>' for n in table.notes))
     if pending:
         parts.append("<h3>Figures not drawn yet</h3><ul>")
-        parts += [f"<li><code>{esc(name)}</code>: waits for {esc(what)}.</li>" for name, what in pending]
+        parts += [f"<li><code>{esc(name)}</code>: waits for {html_text(what)}.</li>" for name, what in pending]
         parts.append("</ul>")
     parts.append("</section>")
     return "".join(parts)
@@ -270,7 +270,7 @@ def page(table: Table, inputs: Inputs, figures: Sequence[Figure], paper_tables: 
         '<p class="scroll-hint" id="scroll-hint">Swipe the table sideways for the numbers '
         "&rarr; (the method column stays in place)</p>",
         '<div class="scroll" id="leaderboard-scroll">', html_table(table, 'id="leaderboard"', row_attrs, link), "</div>",
-        *(f'<p class="note">{esc(note)}</p>' for note in table.notes),
+        *(f'<p class="note">{html_text(note)}</p>' for note in table.notes),
     ]
     if figures:
         parts.append("<h2>Figures</h2>")
@@ -282,7 +282,7 @@ def page(table: Table, inputs: Inputs, figures: Sequence[Figure], paper_tables: 
         for t in paper_tables:
             parts.append(f"<details><summary>{esc(t.title)}</summary>"
                          f'<div class="scroll">{html_table(t)}</div>'
-                         + "".join(f'<p class="note">{esc(n)}</p>' for n in t.notes) + "</details>")
+                         + "".join(f'<p class="note">{html_text(n)}</p>' for n in t.notes) + "</details>")
     parts.append("<h2>Records</h2>")
     parts += [_record_section(entry, files) for entry in inputs.entries]
     if inputs.skipped:

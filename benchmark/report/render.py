@@ -168,6 +168,11 @@ def _tex_row(table: Table, row: dict) -> str:
     return " & ".join(cells) + r" \\"
 
 
+def html_text(text: str) -> str:
+    """Text as HTML: escaped, a Markdown `code span` as <code>."""
+    return _CODE_SPAN.sub(r"<code>\1</code>", html.escape(text))
+
+
 def html_table(table: Table, attrs: str = "", row_attrs=None, cell_link=None) -> str:
     """<table> of the table; `row_attrs(row)` adds attributes to a row, `cell_link(row, column)`
     an href for a cell; numeric cells carry their raw value in data-value for sorting."""
