@@ -96,3 +96,16 @@ def test_the_summary_comes_first_in_the_report_and_changes_with_the_records(tmp_
     save(root, record("lpdnet", "blt_zones", {"blt_zones": [("p", [0, 0, 0, 0], 100)]}, synthetic=True))
     build_report([root], tmp_path / "after", only=["backbones"], formats=["md"])
     assert "backbones 3/15" in (tmp_path / "after" / "report.md").read_text()
+
+
+def test_the_summary_names_the_records_made_on_another_twin(tmp_path):
+    root = blt_records(tmp_path / "results")  # all on twin ffff...
+    save(root, record("lpdnet", "blt_zones", {"blt_zones": [("p", [0, M], 100)]}, synthetic=True,
+                      fingerprint="e" * 32))
+    inputs = collect([root])
+    (lpdnet,) = [e for e in inputs.entries if e.spec == "lpdnet"]
+    summary = summarise(inputs)
+    assert summary.other_twin == [f"{lpdnet.ref} (lpdnet on blt_zones)"]
+    assert any(f"{lpdnet.ref} (lpdnet on blt_zones)" in line and "another twin" in line
+               for line in summary.sentences())
+    assert summarise(collect([blt_records(tmp_path / "clean")])).other_twin == []

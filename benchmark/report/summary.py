@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from vinebench.report.budget import plan_clouds, train_scans
 from vinebench.report.figures import Pair
 from vinebench.report.inputs import Entry, Inputs
-from vinebench.report.tables import PAPER_TABLES, Column, Table
+from vinebench.report.tables import OTHER_TWIN, PAPER_TABLES, Column, Table
 
 RANKED_TABLES = ("backbones", "dimensionality", "design", "months", "packages")
 # The row keys that name a cell within its table and dataset.
@@ -78,6 +78,7 @@ class Summary:
     hardness: list[Hardness] = field(default_factory=list)
     budget: list[Budget] = field(default_factory=list)
     pairs: list[Pair] = field(default_factory=list)  # the cells with a twin and a paper number
+    other_twin: list[str] = field(default_factory=list)  # records on another twin than their table's
 
     def citation(self) -> str:
         """One plain sentence on what the numbers can and cannot be cited for."""
@@ -154,6 +155,9 @@ class Summary:
         if overall:
             out.append("The twin against the paper, handcrafted methods: median difference " +
                        ", ".join(f"{h.median:+.2f} points in {h.metric}" for h in overall) + ".")
+        if self.other_twin:
+            out.append(f"Made on another twin than the rest of their table (another dataset "
+                       f"fingerprint, flagged in the table): {', '.join(self.other_twin)}.")
         out.append(self.citation())
         return out
 
@@ -317,7 +321,19 @@ def summarise(inputs: Inputs) -> Summary:
     in_tables = {row_entry for t in tables for row_entry in _entries_of(t, inputs)}
     return Summary(len(inputs.entries), sum(e.synthetic for e in inputs.entries),
                    coverage(tables), agreement(tables), hardness(tables),
-                   budget([e for e in inputs.entries if e.key in in_tables]), paired(tables))
+                   budget([e for e in inputs.entries if e.key in in_tables]), paired(tables),
+                   other_twin(tables))
+
+
+def other_twin(tables: Sequence[Table]) -> list[str]:
+    """'#n (method on protocol)' of each record a paper table flags as made on another twin."""
+    found: dict[str, Entry] = {}
+    for table in tables:
+        for row in table.rows:
+            entry = row.get("_entry")
+            if entry is not None and OTHER_TWIN in str(row.get("notes", "")):
+                found.setdefault(entry.ref, entry)
+    return [f"{ref} ({e.spec} on {e.protocol})" for ref, e in found.items()]
 
 
 def _entries_of(table: Table, inputs: Inputs) -> set[int]:
