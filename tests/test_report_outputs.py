@@ -12,9 +12,13 @@ from report_tools import need
 from vinebench.report.build import build_report
 
 
-def test_the_same_records_give_the_same_files_byte_for_byte(sample_report, tmp_path):
-    again = tmp_path / "again"
-    build_report([sample_results(tmp_path / "results")], again, ci=True)
+def test_the_same_records_give_the_same_files_byte_for_byte(sample_report, tmp_path, monkeypatch):
+    from vinebench.cli import main
+
+    sample_results(tmp_path / "results")
+    monkeypatch.chdir(tmp_path)  # the committed report's command, in another folder
+    assert main(["report", "--results", "results", "--ci"]) == 0
+    again = tmp_path / "reports"
     ours = sorted(p.relative_to(sample_report) for p in sample_report.rglob("*") if p.is_file())
     theirs = sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
     assert ours == theirs
