@@ -273,6 +273,11 @@ def test_a_record_on_another_twin_is_flagged_in_its_table(tmp_path):
     notes = {r["method"]: r["notes"] for r in table.rows if r["record"]}
     assert notes["random"] == "synthetic twin, another twin: fingerprint bbbbbbbbbbbb, not this table's aaaaaaaaaaaa"
     assert notes["scan_context"] == notes["fpfh"] == "synthetic twin"
+    from vinebench.report.leaderboard import leaderboard
+
+    board = {r["method"]: r["notes"] for r in leaderboard(collect([root]), False).rows}
+    assert board["random"] == "another twin: fingerprint bbbbbbbbbbbb, not this table's aaaaaaaaaaaa"
+    assert board["scan_context"] == ""
 
 
 def test_intervals_say_what_they_resample_and_random_gives_its_chance_level(tmp_path):

@@ -104,7 +104,8 @@ def points(inputs: Inputs) -> dict[str, list[Point]]:
 
 
 def paper_budget(spec: str, record: dict) -> tuple[int, int]:
-    """(the paper recipe's epochs for `spec`, the clouds it draws from the cell's training scans)."""
+    """(the paper recipe's epochs for `spec`, the clouds it draws from the cell's training
+    scans)."""
     from dataclasses import asdict
 
     from vinebench.train.recipes import recipe
@@ -166,12 +167,14 @@ def budget(inputs: Inputs, ci: bool) -> Table:
                                "r1": p.r1, "r1pct": p.r1pct, "record": p.entry.ref})
         epochs, clouds = paper_budget(spec, pts[0].entry.record)
         table.notes.append(f"{spec}: the paper's budget is {epochs} epochs over the cell's "
-                           f"training scans = {clouds:,} clouds; the largest here is {pts[-1].clouds:,} "
+                           f"training scans = {clouds:,} clouds; the largest here is "
+                           f"{pts[-1].clouds:,} "
                            f"({pts[-1].clouds / clouds:.2%} of it).")
     if any(p.estimated for pts in found.values() for p in pts):
         table.notes.append("~: counted from the plan (the record predates the training clouds "
-                           "count): epochs x min(the clouds of the training scans, max batches x "
-                           "batch size), a scan's clouds being its tuple's for quadruplet training.")
+                           "count): epochs x min(the clouds of the training scans, max batches "
+                           "x batch size), a scan's clouds being its tuple's for quadruplet "
+                           "training.")
     sentence = trend(found)
     if sentence is not None:
         table.notes.append(sentence)

@@ -13,9 +13,9 @@ from vinebench.report.figures import Figure
 from vinebench.report.inputs import PAPER_RECIPE, Entry, Inputs
 from vinebench.report.render import cell_text, html_table, html_text
 from vinebench.report.summary import Summary
-from vinebench.report.tables import (Column, Table, add_notes, published_record,
-                                     random_chance_note, record_details, rounded, seed_spreads,
-                                     standard_notes)
+from vinebench.report.tables import (Column, Table, add_notes, flag_fingerprints,
+                                     published_record, random_chance_note, record_details, rounded,
+                                     seed_spreads, standard_notes)
 
 FAMILIES = {"zones": "zones", "run_held_out": "run2-held-out", "one_in_one_out": "one-in-one-out",
             "seasonal": "seasonal"}
@@ -45,7 +45,7 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
                 Column("mrr", "MRR", "number"), Column("queries", "queries", "count"),
                 Column("data", "data"), Column("recipe", "recipe"), Column("file", "file")]
     table = Table("leaderboard", "Leaderboard: every record, by protocol, best Recall@1 first",
-                  columns, notes=[standard_notes(ci)[0], *standard_notes(ci)[1:],
+                  columns, notes=[*standard_notes(ci),
                                   "paper, Δ: the paper's numbers where it publishes the record's "
                                   "whole cell (the backbone and design-choice tables)."])
     rows = []
@@ -74,10 +74,10 @@ def leaderboard(inputs: Inputs, ci: bool) -> Table:
         rows.append(row)
     rows.sort(key=lambda r: (r["protocol"], r.get("r1") is None, -(r.get("r1") or 0.0),
                              r["method"], r["_entry"].key))
-    add_notes(table, random_chance_note(inputs.entries))
+    table.rows = rows
+    add_notes(flag_fingerprints(table), random_chance_note(inputs.entries))
     if any(r["notes"] for r in rows):
         table.columns.append(Column("notes", "notes"))
-    table.rows = rows
     return table
 
 
