@@ -116,7 +116,7 @@ def test_two_processes_run_the_shards_of_a_suite_into_one_folder(tiny_twins_cach
         text, err = status.communicate(timeout=120)
     assert status.returncode == 0, err
     assert text.splitlines()[2].split()[:4] == ["scan_context", "tempo_livox_run2", "-", "running"]
-    assert "7 done, 1 running, 0 missing of 8 cells" in text
+    assert "7 done, 1 running, 0 missing of 8 records" in text
     cell.unlink()
     assert [s.state for s in suite_status("mini", out)][:2] == ["missing", "done"]
 
