@@ -1,0 +1,358 @@
+"""Passes, headland turns and inter-row ids of every scan, from the trajectory alone.
+
+Nothing here reads a twin's layout, so the labels exist for a real store as for a synthetic one
+(vinebench.synth.rowcheck holds them against a twin's own rows). Per (site, section):
+
+1. the row axis: the length-weighted axial mean of the direction of travel between consecutive
+   scans of every run, refined on the links within ROW_AXIS_TOLERANCE_DEG of the first estimate;
+2. each scan's `along` and `lateral` coordinates on that axis and across it;
+3. passes: in each run (time order) a link between consecutive scans drives along the rows when
+   its heading lies within ROW_AXIS_TOLERANCE_DEG of the axis (either way) and it moves less
+   than LATERAL_JUMP_M across it; a maximal chain of such links spanning at least MIN_PASS_M
+   along the axis is a pass (so a turn breaks a pass however sparsely the run is sampled);
+4. inter-rows: the passes' median lateral offsets, sorted, split wherever two neighbours lie more
+   than ROW_GAP_M apart: one inter-row per group, numbered across the site's sections in order;
+5. row ends: per inter-row and end, the outermost point that the scans outside every pass reach
+   within TURN_REACH_M across the rows of it (its turns), less ROW_END_MARGIN_M (a robot drives
+   clear of the end posts before it turns; an inter-row with no turn seen at an end borrows the
+   nearest inter-row's end). Pass scans beyond the row ends are headland; a scan outside every
+   pass that lies on an inter-row's line (within LATERAL_JUMP_M) and within its rows is in it.
+
+Every scan is then `in_row` (with its pass and inter-row), `headland`, or `unknown`: the scans of
+a run in which no pass is found (a few scans, a stationary run) get no made-up label. Labels are
+cached under the cache folder, keyed by the store's fingerprint and LABEL_VERSION.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from vinebench.paths import cache_dir
+from vinebench.data.store import RUN_KEY_COLUMNS as RUN_COLUMNS
+
+ROW_AXIS_TOLERANCE_DEG = 15.0
+LATERAL_JUMP_M = 0.75
+MIN_PASS_M = 10.0
+ROW_GAP_M = 1.0
+ROW_END_MARGIN_M = 3.0
+TURN_REACH_M = 3.0
+LABEL_VERSION = 1
+PLACES = ("in_row", "headland", "unknown")
+IN_ROW, HEADLAND, UNKNOWN = 0, 1, 2
+NO_ROW = -1
+
+
+@dataclass(frozen=True)
+class SectionAxis:
+    """The row axis of one (site, section): bearing (degrees clockwise from grid north, in
+    [0, 180)) and the origin of the along / lateral coordinates."""
+
+    site: str
+    section: str
+    bearing: float
+    origin: tuple[float, float]
+    inter_rows: list[int] = field(default_factory=list)   # the ids of its inter-rows
+
+
+@dataclass(frozen=True)
+class RowLabels:
+    """One label per row of a store's table, in the table's order."""
+
+    scan_id: np.ndarray      # str
+    place: np.ndarray        # int8: IN_ROW, HEADLAND, UNKNOWN
+    inter_row: np.ndarray    # int32: NO_ROW unless in_row
+    pass_index: np.ndarray   # int32: the pass within its run, NO_ROW on the headland / unknown
+    along: np.ndarray        # float64 m, along the section's row axis
+    lateral: np.ndarray      # float64 m, across it
+    heading: np.ndarray      # float64 degrees clockwise from north, NaN for a run of one scan
+    axes: list[SectionAxis]
+    unknown_runs: list[str]
+
+    def for_table(self, table: pd.DataFrame) -> "RowLabels":
+        """The labels of the rows of `table` (a selection of the store's table), by scan id."""
+        pos = pd.Index(self.scan_id).get_indexer(table["scan_id"].astype(str).to_numpy())
+        if (pos < 0).any():
+            missing = table["scan_id"].to_numpy()[pos < 0][0]
+            raise ValueError(f"scan {missing!r} has no row label")
+        return RowLabels(self.scan_id[pos], self.place[pos], self.inter_row[pos],
+                         self.pass_index[pos], self.along[pos], self.lateral[pos],
+                         self.heading[pos], self.axes, self.unknown_runs)
+
+    def inter_row_names(self) -> dict[int, str]:
+        return {r: f"{a.section}/{k}" for a in self.axes for k, r in enumerate(a.inter_rows)}
+
+
+def _axial_mean(angles: np.ndarray, weights: np.ndarray) -> float:
+    """The mean of axes (radians, direction ignored), weighted."""
+    c = np.sum(weights * np.cos(2 * angles))
+    s = np.sum(weights * np.sin(2 * angles))
+    return float(np.arctan2(s, c) / 2)
+
+
+def _off_axis(angles: np.ndarray, axis: float) -> np.ndarray:
+    """Degrees between each direction and the axis, either way along it (0..90)."""
+    d = np.mod(np.degrees(angles - axis), 180.0)
+    return np.minimum(d, 180.0 - d)
+
+
+def _runs(table: pd.DataFrame) -> list[tuple[tuple, np.ndarray]]:
+    """(run key, table rows in time order) of every run."""
+    out = []
+    for key, rows in table.groupby(list(RUN_COLUMNS), sort=True).indices.items():
+        rows = np.asarray(rows)
+        order = np.argsort(table["timestamp"].to_numpy()[rows], kind="stable")
+        out.append((key, rows[order]))
+    return out
+
+
+def _headings(xy: np.ndarray) -> np.ndarray:
+    """Degrees clockwise from north of travel at each point (from its neighbours)."""
+    n = len(xy)
+    if n < 2:
+        return np.full(n, np.nan)
+    nxt = np.r_[np.arange(1, n), n - 1]
+    prv = np.r_[0, np.arange(0, n - 1)]
+    d = xy[nxt] - xy[prv]
+    return np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360.0
+
+
+def _section_axis(links: list[np.ndarray]) -> float:
+    """The row axis (radians from the x = east axis) from every run's links (dx, dy)."""
+    d = np.concatenate(links) if links else np.zeros((0, 2))
+    length = np.hypot(d[:, 0], d[:, 1])
+    keep = length > 1e-6
+    d, length = d[keep], length[keep]
+    if not len(d):
+        return float("nan")
+    angles = np.arctan2(d[:, 1], d[:, 0])
+    axis = _axial_mean(angles, length)
+    near = _off_axis(angles, axis) <= ROW_AXIS_TOLERANCE_DEG
+    return _axial_mean(angles[near], length[near]) if near.any() else axis
+
+
+def _passes(along: np.ndarray, lateral: np.ndarray, angles: np.ndarray, axis: float
+            ) -> list[tuple[int, int]]:
+    """(first, last) scan positions of each pass of one run (time order)."""
+    n = len(along)
+    if n < 2:
+        return []
+    link_ok = _off_axis(angles, axis) <= ROW_AXIS_TOLERANCE_DEG
+    link_ok &= np.abs(np.diff(lateral)) <= LATERAL_JUMP_M
+    out = []
+    i = 0
+    while i < n - 1:
+        if not link_ok[i]:
+            i += 1
+            continue
+        j = i
+        while j < n - 1 and link_ok[j]:
+            j += 1
+        if np.ptp(along[i:j + 1]) >= MIN_PASS_M:
+            out.append((i, j))
+        i = j
+    return out
+
+
+def _groups(offsets: np.ndarray) -> np.ndarray:
+    """Group index of each offset: sorted, split where neighbours lie more than ROW_GAP_M apart."""
+    order = np.argsort(offsets, kind="stable")
+    breaks = np.r_[0, np.cumsum(np.diff(offsets[order]) > ROW_GAP_M)]
+    out = np.empty(len(offsets), np.int64)
+    out[order] = breaks
+    return out
+
+
+def label_table(table: pd.DataFrame) -> RowLabels:
+    """Row labels of every scan of `table` (a store's index table), as the module doc says."""
+    n = len(table)
+    xy = table[["easting", "northing"]].to_numpy(np.float64)
+    place = np.full(n, HEADLAND, np.int8)
+    inter_row = np.full(n, NO_ROW, np.int32)
+    pass_index = np.full(n, NO_ROW, np.int32)
+    along = np.full(n, np.nan)
+    lateral = np.full(n, np.nan)
+    heading = np.full(n, np.nan)
+    runs = _runs(table)
+    for _, rows in runs:
+        heading[rows] = _headings(xy[rows])
+    axes: list[SectionAxis] = []
+    unknown_runs: list[str] = []
+    next_id = 0
+    sections = sorted({(k[0], k[1]) for k, _ in runs})
+    for site, section in sections:
+        own = [rows for k, rows in runs if (k[0], k[1]) == (site, section)]
+        keys = [k for k, _ in runs if (k[0], k[1]) == (site, section)]
+        axis = _section_axis([np.diff(xy[r], axis=0) for r in own])
+        origin = xy[np.concatenate(own)].mean(axis=0)
+        if not np.isfinite(axis):
+            axis = np.pi / 2
+        u = np.array([np.cos(axis), np.sin(axis)])
+        v = np.array([-np.sin(axis), np.cos(axis)])
+        found = []   # (run number, rows of the pass, turn before it, turn after it)
+        for k, rows in enumerate(own):
+            rel = xy[rows] - origin
+            along[rows], lateral[rows] = rel @ u, rel @ v
+            d = np.diff(xy[rows], axis=0)
+            passes = _passes(along[rows], lateral[rows], np.arctan2(d[:, 1], d[:, 0]), axis)
+            if not passes:
+                place[rows] = UNKNOWN
+                unknown_runs.append("/".join(map(str, keys[k])))
+            for p, (a, b) in enumerate(passes):
+                pass_index[rows[a:b + 1]] = p
+                found.append((rows[a:b + 1], a > 0, b < len(rows) - 1))
+        if not found:
+            axes.append(SectionAxis(site, section, _bearing(axis), tuple(origin)))
+            continue
+        offsets = np.array([np.median(lateral[r]) for r, _, _ in found])
+        group = _groups(offsets)
+        rows_all = np.concatenate(own)
+        loose = rows_all[(pass_index[rows_all] == NO_ROW) & (place[rows_all] != UNKNOWN)]
+        extent = np.array([[f(np.concatenate([along[r] for (r, _, _), h in zip(found, group)
+                                                if h == g])) for f in (np.min, np.max)]
+                           for g in range(group.max() + 1)])
+        ends = _row_ends(offsets, group, lateral, along, loose, extent)
+        ids = list(range(next_id, next_id + int(group.max()) + 1))
+        next_id += len(ids)
+        for (r, _, _), g in zip(found, group):
+            lo, hi = ends[g]
+            inside = (along[r] >= lo) & (along[r] <= hi)
+            place[r] = np.where(inside, IN_ROW, HEADLAND)
+            inter_row[r] = np.where(inside, ids[g], NO_ROW)
+            pass_index[r[~inside]] = NO_ROW
+        # a scan outside every pass (its links left the line: sparse sampling) on an inter-row's
+        # line and within its rows is in that inter-row
+        centres = np.array([np.median(offsets[group == g]) for g in range(len(ids))])
+        nearest = np.abs(lateral[loose][:, None] - centres[None, :]).argmin(axis=1)
+        lo_hi = np.array([ends[g] for g in range(len(ids))])[nearest]
+        on_line = ((np.abs(lateral[loose] - centres[nearest]) <= LATERAL_JUMP_M)
+                   & (along[loose] >= lo_hi[:, 0]) & (along[loose] <= lo_hi[:, 1]))
+        place[loose[on_line]] = IN_ROW
+        inter_row[loose[on_line]] = np.asarray(ids)[nearest[on_line]]
+        axes.append(SectionAxis(site, section, _bearing(axis), tuple(map(float, origin)), ids))
+    return RowLabels(table["scan_id"].astype(str).to_numpy(), place, inter_row, pass_index,
+                     along, lateral, heading, axes, unknown_runs)
+
+
+def _bearing(axis: float) -> float:
+    """Degrees clockwise from north, in [0, 180), of an axis given in radians from east."""
+    return float((90.0 - np.degrees(axis)) % 180.0)
+
+
+def _row_ends(offsets: np.ndarray, group: np.ndarray, lateral: np.ndarray, along: np.ndarray,
+              loose: np.ndarray, extent: np.ndarray) -> dict[int, tuple[float, float]]:
+    """(low, high) along-axis end of each inter-row's rows: ROW_END_MARGIN_M inside the outermost
+    point that the turns near it reach at that end: the scans outside every pass (`loose`),
+    within TURN_REACH_M across the rows of its offset and beyond its passes' `extent` (low,
+    high). An inter-row with none there borrows the nearest inter-row's end; with none at all
+    that end is open."""
+    n_groups = int(group.max()) + 1
+    reach = [[None, None] for _ in range(n_groups)]
+    for g in range(n_groups):
+        offset = float(np.median(offsets[group == g]))
+        near = loose[np.abs(lateral[loose] - offset) <= TURN_REACH_M]
+        for side, beyond in ((0, along[near] < extent[g, 0]), (1, along[near] > extent[g, 1])):
+            if beyond.any():
+                a = along[near][beyond]
+                reach[g][side] = float(a.min() + ROW_END_MARGIN_M if side == 0
+                                       else a.max() - ROW_END_MARGIN_M)
+    ends = {}
+    for g in range(n_groups):
+        sides = []
+        for side in (0, 1):
+            donors = [h for h in range(n_groups) if reach[h][side] is not None]
+            if not donors:
+                sides.append(-np.inf if side == 0 else np.inf)
+                continue
+            h = min(donors, key=lambda h: (abs(h - g), h))
+            sides.append(reach[h][side])
+        ends[g] = (sides[0], sides[1])
+    return ends
+
+
+# ------------------------------------------------------------------------------------ the cache
+
+def _cache_file(fingerprint: str):
+    return cache_dir() / "rows" / f"{fingerprint}-v{LABEL_VERSION}.npz"
+
+
+def _to_bytes(labels: RowLabels) -> bytes:
+    meta = {"axes": [vars(a) | {"origin": list(a.origin)} for a in labels.axes],
+            "unknown_runs": labels.unknown_runs}
+    buf = io.BytesIO()
+    np.savez_compressed(buf, scan_id=labels.scan_id.astype(str), place=labels.place,
+                        inter_row=labels.inter_row, pass_index=labels.pass_index,
+                        along=labels.along, lateral=labels.lateral, heading=labels.heading,
+                        meta=np.array(json.dumps(meta)))
+    return buf.getvalue()
+
+
+def _from_file(path) -> RowLabels | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            axes = [SectionAxis(a["site"], a["section"], a["bearing"], tuple(a["origin"]),
+                                list(a["inter_rows"])) for a in meta["axes"]]
+            return RowLabels(z["scan_id"], z["place"], z["inter_row"], z["pass_index"], z["along"],
+                             z["lateral"], z["heading"], axes, list(meta["unknown_runs"]))
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def store_labels(store, warn=None) -> RowLabels:
+    """The row labels of a DatasetStore's table, from the cache when its fingerprint's are there
+    (a damaged or unwritable cache only costs the recomputation). Runs without a pass are named in
+    one warning line (`warn`, default: stderr)."""
+    from vinebench.atomic import atomic_write_bytes
+    from vinebench.errors import FileSystemError
+
+    path = _cache_file(store.fingerprint)
+    labels = _from_file(path) if path.exists() else None
+    if labels is None or len(labels.scan_id) != len(store.table):
+        labels = label_table(store.table)
+        try:
+            atomic_write_bytes(path, _to_bytes(labels))
+        except FileSystemError:
+            pass
+    if labels.unknown_runs:
+        shown = ", ".join(labels.unknown_runs[:3]) + (" ..." if len(labels.unknown_runs) > 3 else "")
+        line = (f"vinebench: warning: {store.root}: no pass found in {len(labels.unknown_runs)} "
+                f"run(s) ({shown}): their scans' rows are unknown")
+        (warn or (lambda m: print(m, file=sys.stderr)))(line)
+    return labels
+
+
+def summary(table: pd.DataFrame, labels: RowLabels) -> dict:
+    """Per section its row bearing and inter-rows; per run its passes, inter-rows, headland and
+    unknown shares (percent of its scans)."""
+    names = labels.inter_row_names()
+    sections = [{"site": a.site, "section": a.section, "row_bearing_deg": round(a.bearing, 2),
+                 "inter_rows": len(a.inter_rows)} for a in labels.axes]
+    runs = []
+    for key, rows in _runs(table):
+        place = labels.place[rows]
+        ids = sorted(set(labels.inter_row[rows][place == IN_ROW].tolist()))
+        passes = labels.pass_index[rows]
+        runs.append({"run": "/".join(map(str, key)), "scans": int(len(rows)),
+                     "passes": int(len(set(passes[passes >= 0].tolist()))),
+                     "inter_rows": [names[i] for i in ids],
+                     "headland_pct": round(100.0 * float(np.mean(place == HEADLAND)), 2),
+                     "unknown_pct": round(100.0 * float(np.mean(place == UNKNOWN)), 2)})
+    return {"label_version": LABEL_VERSION, "sections": sections, "runs": runs,
+            "unknown_runs": labels.unknown_runs}
+
+
+def summary_text(doc: dict) -> str:
+    from tabulate import tabulate
+
+    head = "\n".join(f"{s['site']}/{s['section']}: rows at {s['row_bearing_deg']:.1f} deg, "
+                     f"{s['inter_rows']} inter-rows" for s in doc["sections"])
+    rows = [{"run": r["run"], "scans": r["scans"], "passes": r["passes"],
+             "inter-rows": len(r["inter_rows"]), "headland %": r["headland_pct"],
+             "unknown %": r["unknown_pct"]} for r in doc["runs"]]
+    return head + "\n" + tabulate(rows, headers="keys", floatfmt=".1f")
