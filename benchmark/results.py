@@ -29,12 +29,16 @@ from typing import Any
 from vinebench.atomic import TMP_MARK, atomic_write_bytes, atomic_write_text
 from vinebench.errors import RecordError, file_system_error
 
-SCHEMA_VERSION = 2
-READABLE_SCHEMAS = (1, 2)
+SCHEMA_VERSION = 3
+READABLE_SCHEMAS = (1, 2, 3)
 DETAIL_MARK = ".detail-"
 DETAIL_SUFFIX = ".json.gz"
 # What the sidecar keeps of each pair; the pair's metrics are derived from these.
 _DETAIL_KEYS = ("label", "n_database", "queries_skipped", "first_hit")
+# ... and, from schema 3, each query's top-1 detail (vinebench.eval.vineyard.PAIR_KEYS), and the
+# record's loop-closure curve (CURVE_KEY) when the run scored them.
+_TOP1_KEYS = ("top1", "top1_distance", "top1_class", "positive", "row_first_hit")
+CURVE_KEY = "loop_closure_curve"
 N_RECALL = 25
 # What `--overwrite` does with an existing record: keep it, recompute it, or reuse it when its
 # inputs are the same.
@@ -207,8 +211,9 @@ def _save(path: Path, record: dict) -> None:
     existed = sidecar.exists()
     if not existed:
         atomic_write_bytes(sidecar, detail)
-    doc = {**record, "splits": [{k: v for k, v in split.items() if k != "pairs"}
-                                for split in record["splits"]],
+    doc = {**{k: v for k, v in record.items() if k != CURVE_KEY},
+           "splits": [{k: v for k, v in split.items() if k != "pairs"}
+                      for split in record["splits"]],
            "detail": {"file": sidecar.name, "sha256": digest, "bytes": len(detail)}}
     try:
         atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
@@ -275,12 +280,16 @@ def _detail_bytes(record: dict) -> bytes:
         pairs = []
         for pair in split["pairs"]:
             kept = {key: pair[key] for key in _DETAIL_KEYS}
+            kept.update({key: pair[key] for key in _TOP1_KEYS if key in pair})
             if "prefix_first_hit" in pair:
                 kept["prefix_first_hit"] = {d: r for d, r in pair["prefix_first_hit"].items()
                                             if not (d == full and r == pair["first_hit"])}
             pairs.append(kept)
         splits.append({"label": split["label"], "pairs": pairs})
-    text = json.dumps({"schema_version": SCHEMA_VERSION, "splits": splits}, separators=(",", ":"))
+    doc = {"schema_version": SCHEMA_VERSION, "splits": splits}
+    if CURVE_KEY in record:
+        doc[CURVE_KEY] = record[CURVE_KEY]
+    text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
     return gzip.compress(text.encode("utf-8"), compresslevel=9, mtime=0)
 
 
@@ -329,13 +338,29 @@ def _with_detail(record: dict, path: Path) -> dict:
                     if full in record.get("prefixes", {}) and full not in ranks:
                         ranks[full] = pair["first_hit"]
                     pair["prefix_first_hit"] = {d: ranks[d] for d in sorted(ranks, key=int)}
+                pair.update(_top1_detail(p))
                 pairs.append(pair)
         except (KeyError, TypeError, ValueError) as exc:
             raise damaged(f"a pair of split {split.get('label')!r} is malformed: {exc}") from None
         if sum(p["queries_evaluated"] for p in pairs) != split.get("queries_evaluated"):
             raise damaged(f"split {split.get('label')!r} counts other queries than the record")
         rebuilt.append({**split, "pairs": pairs})
-    return {k: v for k, v in record.items() if k != "detail"} | {"splits": rebuilt}
+    curve = {CURVE_KEY: detail[CURVE_KEY]} if isinstance(detail.get(CURVE_KEY), dict) else {}
+    return {k: v for k, v in record.items() if k != "detail"} | {"splits": rebuilt} | curve
+
+
+def _top1_detail(kept: dict) -> dict:
+    """A sidecar pair's top-1 detail (schema 3), checked: one entry per query, or none at all."""
+    present = [k for k in _TOP1_KEYS if k in kept]
+    if not present:
+        return {}
+    if len(present) != len(_TOP1_KEYS):
+        raise ValueError(f"top-1 detail without {', '.join(sorted(set(_TOP1_KEYS) - set(present)))}")
+    n = len(kept["first_hit"]) + kept["queries_skipped"]
+    if any(len(kept[k]) != n for k in _TOP1_KEYS[:4]) or len(kept["row_first_hit"]) != len(
+            kept["first_hit"]):
+        raise ValueError("top-1 detail does not hold one entry per query")
+    return {k: kept[k] for k in _TOP1_KEYS}
 
 
 def same_inputs(record: dict, method: dict, protocol: dict, dataset: dict) -> list[str]:

@@ -119,7 +119,8 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
     embed_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     evaluation = evaluate(table, splits, embedded.per_split, ranker(method), method.meta.dim,
-                          method.meta.nested_dims, opts.quiet)
+                          method.meta.nested_dims, opts.quiet, query_context(store, table),
+                          method.meta.similarity)
     timings = {"embed_s": embed_s, "eval_s": time.perf_counter() - t0,
                "total_s": time.perf_counter() - started, **embedded.counts()}
     if trained is not None:
@@ -338,9 +339,24 @@ def ranker(method: Method) -> Ranker:
     return lambda database, queries, k: rank(database, queries, method.meta.similarity, k)
 
 
+def query_context(store: DatasetStore, table):
+    """What the vineyard-aware scores read of the protocol's scans: positions, the trajectory's
+    row labels (vinebench.data.rows), campaigns and months."""
+    from vinebench.data.rows import store_labels
+    from vinebench.eval.outcomes import QueryContext
+
+    labels = store_labels(store).for_table(table)
+    return QueryContext(table[["easting", "northing"]].to_numpy(np.float64), labels,
+                        table["campaign"].astype(str).to_numpy(), table["month"].to_numpy(np.int64))
+
+
 def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: dict,
                 prov: dict, training: dict | None = None) -> dict:
     full = evaluation.summary
+    vineyard = ({} if evaluation.vineyard is None else
+                {**evaluation.vineyard.record_fields(inputs.protocol,
+                                                     [s["label"] for s in evaluation.splits]),
+                 "loop_closure_curve": evaluation.vineyard.curve})
     return {**({"training": training} if training is not None else {}),
         "schema_version": results.SCHEMA_VERSION,
         "method": inputs.method,
@@ -358,6 +374,7 @@ def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: d
         "prefixes": evaluation.prefixes,
         "timings": timings,
         "provenance": prov,
+        **vineyard,
     }
 
 

@@ -2,6 +2,7 @@
 
 MODULES = (
     "vinebench.bench.retrieval",
+    "vinebench.bench.evaluation",
     "vinebench.bench.embed",
     "vinebench.bench.synth",
     "vinebench.bench.ingest",

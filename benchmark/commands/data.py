@@ -1,5 +1,5 @@
-"""`vinebench data ingest|info|synth|verify|realism ...`: real data into a dataset store, what a
-store holds, and how realistic its scans are.
+"""`vinebench data ingest|info|synth|verify|realism|rows ...`: real data into a dataset store, what a
+store holds, how realistic its scans are, and its passes and inter-rows.
 
 Each subcommand is one `_add_<name>(subparsers)` function listed in SUBCOMMANDS; add another (such as
 `data synth`) by writing its function and listing it there.
@@ -124,7 +124,31 @@ def _add_realism(commands) -> None:
     p.set_defaults(func=run_realism)
 
 
-SUBCOMMANDS = [_add_ingest, _add_info, _add_synth, _add_verify, _add_realism]
+def _add_rows(commands) -> None:
+    from vinebench.sites import DATASETS
+
+    p = commands.add_parser(
+        "rows", help="passes, inter-rows and headland share per run, from the trajectory",
+        description="Label every scan of a store from its runs' trajectories alone (straight "
+                    "passes along the rows, headland turns, an inter-row id from the offset across "
+                    "the rows; vinebench.data.rows) and print, per section, the row bearing and "
+                    "inter-rows, and per run its passes, inter-rows and headland share. The labels "
+                    "are cached by the store's fingerprint; the evaluation reads them.",
+        epilog="Give STORE, or --preset P for the cached twins of that preset (both datasets "
+               "unless --dataset); a twin's labels are also checked against its own layout.")
+    p.add_argument("store", nargs="?", type=Path, metavar="STORE", help="a dataset store folder")
+    p.add_argument("--preset", default=None, metavar="P",
+                   help="label the cached synthetic twin of preset P instead of a STORE")
+    p.add_argument("--dataset", choices=DATASETS, default=None,
+                   help="with --preset: only this dataset's twin (default: both)")
+    p.add_argument("--seed", type=int, default=0, help="with --preset: the twin's seed "
+                   "(default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="print one JSON document (`stores`: one "
+                                                       "entry per store)")
+    p.set_defaults(func=run_rows)
+
+
+SUBCOMMANDS = [_add_ingest, _add_info, _add_synth, _add_verify, _add_realism, _add_rows]
 
 
 def run_ingest(args: argparse.Namespace) -> int:
@@ -172,27 +196,63 @@ def run_verify(args: argparse.Namespace) -> int:
     return 0 if result.ok else 1
 
 
+def _stores_of(args: argparse.Namespace, command: str) -> list:
+    """The one STORE, or the twins of --preset (of --dataset, else both), that `command` reads."""
+    from vinebench.errors import DataError
+
+    if (args.store is None) == (args.preset is None):
+        raise DataError(f"data {command} reads one STORE or the twins of one --preset: give "
+                        "exactly one of them")
+    if args.dataset is not None and args.preset is None:
+        raise DataError("--dataset picks a twin of --preset; a STORE says its own dataset")
+    if args.store is not None:
+        from vinebench.data.store import DatasetStore
+
+        return [DatasetStore.open(args.store)]
+    from vinebench.sites import DATASETS
+    from vinebench.synth import default_store
+
+    return [default_store(d, args.preset, args.seed)
+            for d in ([args.dataset] if args.dataset else DATASETS)]
+
+
+def run_rows(args: argparse.Namespace) -> int:
+    from vinebench.data.rows import store_labels, summary, summary_text
+
+    docs = []
+    for store in _stores_of(args, "rows"):
+        labels = store_labels(store)
+        doc = {"store": str(store.root), "dataset": store.dataset,
+               "fingerprint": store.fingerprint, **summary(store.table, labels)}
+        if store.synthetic:
+            from vinebench.synth.rowcheck import check
+
+            seed = int((store.meta.get("source") or {}).get("seed", 0))
+            doc["layout_check"] = check(store.table, labels, store.dataset, seed)
+        docs.append(doc)
+        if not args.json:
+            check_line = ""
+            if "layout_check" in doc:
+                c = doc["layout_check"]
+                check_line = (f"\nagainst the twin's layout: {c['in_row_correct_pct']} % of "
+                              f"{c['in_row_scans']} in-row scans in their true inter-row, "
+                              f"{c['headland_correct_pct']} % of {c['headland_scans']} headland "
+                              "scans labelled headland")
+            print(f"{store.dataset} store {store.root} ({store.fingerprint[:12]})\n"
+                  + summary_text(doc) + check_line + "\n")
+            sys.stdout.flush()
+    if args.json:
+        print(json.dumps({"stores": docs}, indent=2))
+    return 0
+
+
 def run_realism(args: argparse.Namespace) -> int:
     from vinebench.data.realism_report import realism_document, realism_text
     from vinebench.errors import DataError
 
-    if (args.store is None) == (args.preset is None):
-        raise DataError("data realism measures one STORE or the twins of one --preset: give "
-                        "exactly one of them")
-    if args.dataset is not None and args.preset is None:
-        raise DataError("--dataset picks a twin of --preset; a STORE says its own dataset")
     if args.every < 1 or (args.max_scans is not None and args.max_scans < 1):
         raise DataError("--every and --max-scans must be 1 or more")
-    if args.store is not None:
-        from vinebench.data.store import DatasetStore
-
-        stores = [DatasetStore.open(args.store)]
-    else:
-        from vinebench.sites import DATASETS
-        from vinebench.synth import default_store
-
-        stores = [default_store(d, args.preset, args.seed)
-                  for d in ([args.dataset] if args.dataset else DATASETS)]
+    stores = _stores_of(args, "realism")
     docs = []
     for store in stores:
         doc = realism_document(store, every=args.every, max_scans=args.max_scans,

@@ -10,11 +10,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vinebench.eval.groundtruth import leakage, true_matches
+from vinebench.eval.vineyard import VineyardScores, score_vineyard
 from vinebench.eval.metrics import PairMetrics, Summary, needed_k, pair_metrics, summarise
 from vinebench.progress import progress_bar
 
 if TYPE_CHECKING:
     import pandas as pd
+
+    from vinebench.eval.outcomes import QueryContext
 
     from vinebench.protocols.base import Split
 
@@ -40,6 +43,7 @@ class Evaluation:
     summary: Summary
     splits: list[dict]
     prefixes: dict[str, dict]
+    vineyard: VineyardScores | None = None
 
 
 def needed_rows(splits: Sequence[Split]) -> np.ndarray:
@@ -49,16 +53,20 @@ def needed_rows(splits: Sequence[Split]) -> np.ndarray:
 
 def evaluate(table: pd.DataFrame, splits: Sequence[Split],
              descriptors: Descriptors | Sequence[Descriptors], ranker: Ranker, dim: int,
-             nested_dims: Sequence[int] = (), quiet: bool = False) -> Evaluation:
+             nested_dims: Sequence[int] = (), quiet: bool = False,
+             context: QueryContext | None = None, similarity: str = "euclidean") -> Evaluation:
     """Rank and score every pair, with `descriptors` or, given one per split, with the split's
     own (a learned method trained for each cell); with the full descriptor, and with the first d dimensions for
     each Matryoshka size d in `nested_dims` (whose last is the full size). Each pair keeps the
     first-hit rank of every evaluated query (`first_hit`), and of every prefix
-    (`prefix_first_hit`, by size) when the method has them."""
+    (`prefix_first_hit`, by size) when the method has them. With the scans' `context` (row
+    labels), the full descriptor's ranking is also scored as vinebench.eval.vineyard says, and
+    each pair keeps its top-1 detail."""
     xy = table[["easting", "northing"]].to_numpy(np.float64)
     dims = list(nested_dims) or [int(dim)]
     full = dims[-1]
     per_dim: dict[int, list[PairMetrics]] = {d: [] for d in dims}
+    details: list[list[dict]] = []
     split_docs = []
     per_split = ([descriptors] * len(splits) if isinstance(descriptors, Descriptors)
                  else list(descriptors))
@@ -66,6 +74,7 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split],
         raise ValueError(f"{len(per_split)} descriptor sets for {len(splits)} splits")
     with progress_bar(sum(len(s.pairs) for s in splits), "evaluating", quiet, unit="pair") as advance:
         for split, descriptors_of_split in zip(splits, per_split):
+            own_details: list[dict] = []
             for pair in split.pairs:
                 matches = true_matches(xy[pair.database], xy[pair.queries], split.positive_radius)
                 k = needed_k(len(pair.database))
@@ -74,6 +83,12 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split],
                 for d in dims:
                     ranked = ranker(db[:, :d], q[:, :d], k)
                     per_dim[d].append(pair_metrics(pair.label, ranked, matches, len(pair.database)))
+                if context is not None:
+                    from vinebench.eval.outcomes import pair_outcomes
+
+                    own_details.append(pair_outcomes(
+                        context, pair.database, pair.queries, ranked, matches, per_dim[full][-1].first_hit, db, q, similarity,
+                        split.positive_radius))
                 advance(1)
             first = len(per_dim[full]) - len(split.pairs)
             own = per_dim[full][first:]
@@ -81,6 +96,7 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split],
             if nested_dims:
                 for i, pair in enumerate(pairs):
                     pair["prefix_first_hit"] = {str(d): per_dim[d][first + i].first_hit for d in dims}
+            details.append(own_details)
             split_docs.append({"label": split.label, "train": int(len(split.train)),
                                "leakage": leakage(table, split),
                                "positive_radius": split.positive_radius,
@@ -92,4 +108,5 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split],
             s = summarise(per_dim[d])
             prefixes[str(d)] = {"recall_at": s.recall_at, "recall_at_1pct": s.recall_at_1pct,
                                 "mrr": s.mrr}
-    return Evaluation(summarise(per_dim[full]), split_docs, prefixes)
+    vineyard = score_vineyard(split_docs, details) if context is not None else None
+    return Evaluation(summarise(per_dim[full]), split_docs, prefixes, vineyard)
