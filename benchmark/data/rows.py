@@ -12,11 +12,14 @@ Nothing here reads a twin's layout, so the labels exist for a real store as for 
    along the axis is a pass (so a turn breaks a pass however sparsely the run is sampled);
 4. inter-rows: the passes' median lateral offsets, sorted, split wherever two neighbours lie more
    than ROW_GAP_M apart: one inter-row per group, numbered across the site's sections in order;
-5. row ends: per inter-row and end, the outermost point that the scans outside every pass reach
-   within TURN_REACH_M across the rows of it (its turns), less ROW_END_MARGIN_M (a robot drives
-   clear of the end posts before it turns; an inter-row with no turn seen at an end borrows the
-   nearest inter-row's end). Pass scans beyond the row ends are headland; a scan outside every
-   pass that lies on an inter-row's line (within LATERAL_JUMP_M) and within its rows is in it.
+5. row ends: where a pass ends in a turn (the run goes on), the turn began at the point that the
+   time between the pass end and the run's next (or previous) scan, at the pass's own speed,
+   allows for driving on along the rows to it, across them and back (`_turn_point`); a robot
+   drives clear of the end posts before it turns, so per inter-row and end the rows end
+   ROW_END_MARGIN_M inside the median of those points (an inter-row with no turn at an end
+   borrows the nearest inter-row's end). Pass scans beyond the row ends are headland; a scan
+   outside every pass that lies on an inter-row's line (within LATERAL_JUMP_M) and within its
+   rows is in it.
 
 Every scan is then `in_row` (with its pass and inter-row), `headland`, or `unknown`: the scans of
 a run in which no pass is found (a few scans, a stationary run) get no made-up label. Labels are
@@ -41,7 +44,6 @@ LATERAL_JUMP_M = 0.75
 MIN_PASS_M = 10.0
 ROW_GAP_M = 1.0
 ROW_END_MARGIN_M = 3.0
-TURN_REACH_M = 3.0
 LABEL_VERSION = 1
 PLACES = ("in_row", "headland", "unknown")
 IN_ROW, HEADLAND, UNKNOWN = 0, 1, 2
@@ -172,6 +174,7 @@ def label_table(table: pd.DataFrame) -> RowLabels:
     """Row labels of every scan of `table` (a store's index table), as the module doc says."""
     n = len(table)
     xy = table[["easting", "northing"]].to_numpy(np.float64)
+    times = table["timestamp"].to_numpy(np.float64)
     place = np.full(n, HEADLAND, np.int8)
     inter_row = np.full(n, NO_ROW, np.int32)
     pass_index = np.full(n, NO_ROW, np.int32)
@@ -194,7 +197,7 @@ def label_table(table: pd.DataFrame) -> RowLabels:
             axis = np.pi / 2
         u = np.array([np.cos(axis), np.sin(axis)])
         v = np.array([-np.sin(axis), np.cos(axis)])
-        found = []   # (run number, rows of the pass, turn before it, turn after it)
+        found = []   # (rows of the pass, the run's scan before it, the run's scan after it)
         for k, rows in enumerate(own):
             rel = xy[rows] - origin
             along[rows], lateral[rows] = rel @ u, rel @ v
@@ -205,7 +208,8 @@ def label_table(table: pd.DataFrame) -> RowLabels:
                 unknown_runs.append("/".join(map(str, keys[k])))
             for p, (a, b) in enumerate(passes):
                 pass_index[rows[a:b + 1]] = p
-                found.append((rows[a:b + 1], a > 0, b < len(rows) - 1))
+                found.append((rows[a:b + 1], rows[a - 1] if a > 0 else None,
+                              rows[b + 1] if b < len(rows) - 1 else None))
         if not found:
             axes.append(SectionAxis(site, section, _bearing(axis), tuple(origin)))
             continue
@@ -213,10 +217,8 @@ def label_table(table: pd.DataFrame) -> RowLabels:
         group = _groups(offsets)
         rows_all = np.concatenate(own)
         loose = rows_all[(pass_index[rows_all] == NO_ROW) & (place[rows_all] != UNKNOWN)]
-        extent = np.array([[f(np.concatenate([along[r] for (r, _, _), h in zip(found, group)
-                                                if h == g])) for f in (np.min, np.max)]
-                           for g in range(group.max() + 1)])
-        ends = _row_ends(offsets, group, lateral, along, loose, extent)
+        centres = np.array([np.median(offsets[group == g]) for g in range(group.max() + 1)])
+        ends = _row_ends(found, group, xy, times, along, lateral)
         ids = list(range(next_id, next_id + int(group.max()) + 1))
         next_id += len(ids)
         for (r, _, _), g in zip(found, group):
@@ -227,7 +229,6 @@ def label_table(table: pd.DataFrame) -> RowLabels:
             pass_index[r[~inside]] = NO_ROW
         # a scan outside every pass (its links left the line: sparse sampling) on an inter-row's
         # line and within its rows is in that inter-row
-        centres = np.array([np.median(offsets[group == g]) for g in range(len(ids))])
         nearest = np.abs(lateral[loose][:, None] - centres[None, :]).argmin(axis=1)
         lo_hi = np.array([ends[g] for g in range(len(ids))])[nearest]
         on_line = ((np.abs(lateral[loose] - centres[nearest]) <= LATERAL_JUMP_M)
@@ -244,23 +245,41 @@ def _bearing(axis: float) -> float:
     return float((90.0 - np.degrees(axis)) % 180.0)
 
 
-def _row_ends(offsets: np.ndarray, group: np.ndarray, lateral: np.ndarray, along: np.ndarray,
-              loose: np.ndarray, extent: np.ndarray) -> dict[int, tuple[float, float]]:
-    """(low, high) along-axis end of each inter-row's rows: ROW_END_MARGIN_M inside the outermost
-    point that the turns near it reach at that end: the scans outside every pass (`loose`),
-    within TURN_REACH_M across the rows of its offset and beyond its passes' `extent` (low,
-    high). An inter-row with none there borrows the nearest inter-row's end; with none at all
-    that end is open."""
+def _turn_point(rows: np.ndarray, beyond: int, at_end: bool, xy: np.ndarray, t: np.ndarray,
+                along: np.ndarray, lateral: np.ndarray) -> tuple[int, float]:
+    """(side, along-axis point) where the turn between a pass end and the run's scan `beyond` it
+    began: in the time between the two scans, at the pass's own speed, the robot drove from the
+    one to that point along the rows, across them, and back to the other. Scans are kept when
+    they lie a step from the last kept one, so the point lies within one step (the pass's
+    longest link) beyond the outer of the two."""
+    inner = rows[::-1] if at_end else rows
+    end = inner[0]
+    links = np.hypot(*np.diff(xy[inner], axis=0).T)
+    times = np.abs(np.diff(t[inner]))
+    speed = float(np.sum(links) / np.sum(times)) if np.sum(times) > 0 else 0.0
+    outward = 1.0 if along[end] >= along[inner[1]] else -1.0
+    a1, a2 = outward * along[end], outward * along[beyond]
+    path = speed * abs(t[beyond] - t[end])
+    point = (path - abs(lateral[beyond] - lateral[end]) + a1 + a2) / 2
+    point = float(np.clip(point, max(a1, a2), max(a1, a2) + links.max()))
+    return (1 if outward > 0 else 0), outward * point
+
+
+def _row_ends(found, group: np.ndarray, xy: np.ndarray, t: np.ndarray, along: np.ndarray,
+              lateral: np.ndarray) -> dict[int, tuple[float, float]]:
+    """(low, high) along-axis end of each inter-row's rows: ROW_END_MARGIN_M inside the median
+    point where its passes' turns began at that end (`_turn_point`). An inter-row with no turn at
+    an end borrows the nearest inter-row's end; with none at all that end is open."""
     n_groups = int(group.max()) + 1
-    reach = [[None, None] for _ in range(n_groups)]
-    for g in range(n_groups):
-        offset = float(np.median(offsets[group == g]))
-        near = loose[np.abs(lateral[loose] - offset) <= TURN_REACH_M]
-        for side, beyond in ((0, along[near] < extent[g, 0]), (1, along[near] > extent[g, 1])):
-            if beyond.any():
-                a = along[near][beyond]
-                reach[g][side] = float(a.min() + ROW_END_MARGIN_M if side == 0
-                                       else a.max() - ROW_END_MARGIN_M)
+    turns: list[list[list[float]]] = [[[], []] for _ in range(n_groups)]
+    for (rows, before, after), g in zip(found, group):
+        for beyond, at_end in ((before, False), (after, True)):
+            if beyond is not None and len(rows) > 1:
+                side, point = _turn_point(rows, beyond, at_end, xy, t, along, lateral)
+                turns[g][side].append(point)
+    reach = [[None if not turns[g][side] else
+              float(np.median(turns[g][side])) + (ROW_END_MARGIN_M if side == 0 else -ROW_END_MARGIN_M)
+              for side in (0, 1)] for g in range(n_groups)]
     ends = {}
     for g in range(n_groups):
         sides = []
