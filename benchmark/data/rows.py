@@ -7,19 +7,21 @@ Nothing here reads a twin's layout, so the labels exist for a real store as for 
    scans of every run, refined on the links within ROW_AXIS_TOLERANCE_DEG of the first estimate;
 2. each scan's `along` and `lateral` coordinates on that axis and across it;
 3. passes: in each run (time order) a link between consecutive scans drives along the rows when
-   its heading lies within ROW_AXIS_TOLERANCE_DEG of the axis (either way) and it moves less
-   than LATERAL_JUMP_M across it; a maximal chain of such links spanning at least MIN_PASS_M
-   along the axis is a pass (so a turn breaks a pass however sparsely the run is sampled);
+   the heading over a window around it (the chord of the scans around the link that first spans
+   HEADING_WINDOW_M, so that GNSS noise on short links does not break a pass) lies within
+   ROW_AXIS_TOLERANCE_DEG of the axis (either way), and the link moves less than LATERAL_JUMP_M
+   across it; a maximal chain of such links spanning at least MIN_PASS_M along the axis is a pass
+   (so a turn breaks a pass however sparsely the run is sampled);
 4. inter-rows: the passes' median lateral offsets, sorted, split wherever two neighbours lie more
    than ROW_GAP_M apart: one inter-row per group, numbered across the site's sections in order;
 5. row ends: where a pass ends in a turn (the run goes on), the turn began at the point that the
    time between the pass end and the run's next (or previous) scan, at the pass's own speed,
    allows for driving on along the rows to it, across them and back (`_turn_point`); a robot
    drives clear of the end posts before it turns, so per inter-row and end the rows end
-   ROW_END_MARGIN_M inside the median of those points (an inter-row with no turn at an end
-   borrows the nearest inter-row's end). Pass scans beyond the row ends are headland; a scan
-   outside every pass that lies on an inter-row's line (within LATERAL_JUMP_M) and within its
-   rows is in it.
+   ROW_END_MARGIN_M inside the median of those points of it and its neighbouring inter-rows (an
+   inter-row with no turn at an end borrows the nearest inter-row's end). Pass scans beyond the
+   row ends are headland; a scan outside every pass that lies on an inter-row's line (within
+   LATERAL_JUMP_M) and within its rows is in it.
 
 Every scan is then `in_row` (with its pass and inter-row), `headland`, or `unknown`: the scans of
 a run in which no pass is found (a few scans, a stationary run) get no made-up label. Labels are
@@ -41,10 +43,11 @@ from vinebench.data.store import RUN_KEY_COLUMNS as RUN_COLUMNS
 
 ROW_AXIS_TOLERANCE_DEG = 15.0
 LATERAL_JUMP_M = 0.75
+HEADING_WINDOW_M = 5.0
 MIN_PASS_M = 10.0
 ROW_GAP_M = 1.0
 ROW_END_MARGIN_M = 3.0
-LABEL_VERSION = 1
+LABEL_VERSION = 1   # bump when a change alters the labels (it keys their cache)
 PLACES = ("in_row", "headland", "unknown")
 IN_ROW, HEADLAND, UNKNOWN = 0, 1, 2
 NO_ROW = -1
@@ -138,13 +141,30 @@ def _section_axis(links: list[np.ndarray]) -> float:
     return _axial_mean(angles[near], length[near]) if near.any() else axis
 
 
-def _passes(along: np.ndarray, lateral: np.ndarray, angles: np.ndarray, axis: float
-            ) -> list[tuple[int, int]]:
+def _windows(along: np.ndarray, lateral: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each link (i, i + 1) of a run, the scans (a, b) around it whose chord first spans
+    HEADING_WINDOW_M, grown one scan at a time on both sides (the link itself when it is that
+    long; the run's ends bound it)."""
+    n = len(along)
+    a = np.arange(n - 1)
+    b = a + 1
+    for i in range(n - 1):
+        lo, hi = i, i + 1
+        while (np.hypot(along[hi] - along[lo], lateral[hi] - lateral[lo]) < HEADING_WINDOW_M
+               and (lo > 0 or hi < n - 1)):
+            lo, hi = max(lo - 1, 0), min(hi + 1, n - 1)
+        a[i], b[i] = lo, hi
+    return a, b
+
+
+def _passes(along: np.ndarray, lateral: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) scan positions of each pass of one run (time order)."""
     n = len(along)
     if n < 2:
         return []
-    link_ok = _off_axis(angles, axis) <= ROW_AXIS_TOLERANCE_DEG
+    a, b = _windows(along, lateral)
+    chord = np.arctan2(lateral[b] - lateral[a], along[b] - along[a])
+    link_ok = _off_axis(chord, 0.0) <= ROW_AXIS_TOLERANCE_DEG
     link_ok &= np.abs(np.diff(lateral)) <= LATERAL_JUMP_M
     out = []
     i = 0
@@ -197,19 +217,20 @@ def label_table(table: pd.DataFrame) -> RowLabels:
             axis = np.pi / 2
         u = np.array([np.cos(axis), np.sin(axis)])
         v = np.array([-np.sin(axis), np.cos(axis)])
-        found = []   # (rows of the pass, the run's scan before it, the run's scan after it)
+        found = []   # (rows of the pass, the turn before it, the turn after it)
         for k, rows in enumerate(own):
             rel = xy[rows] - origin
             along[rows], lateral[rows] = rel @ u, rel @ v
-            d = np.diff(xy[rows], axis=0)
-            passes = _passes(along[rows], lateral[rows], np.arctan2(d[:, 1], d[:, 0]), axis)
+            passes = _passes(along[rows], lateral[rows])
             if not passes:
                 place[rows] = UNKNOWN
                 unknown_runs.append("/".join(map(str, keys[k])))
             for p, (a, b) in enumerate(passes):
                 pass_index[rows[a:b + 1]] = p
-                found.append((rows[a:b + 1], rows[a - 1] if a > 0 else None,
-                              rows[b + 1] if b < len(rows) - 1 else None))
+                # the scans of the turns before and after it, each ending on the other pass's end
+                before = rows[passes[p - 1][1]:a][::-1] if p > 0 else None
+                after = rows[b + 1:passes[p + 1][0] + 1] if p + 1 < len(passes) else None
+                found.append((rows[a:b + 1], before, after))
         if not found:
             axes.append(SectionAxis(site, section, _bearing(axis), tuple(origin)))
             continue
@@ -245,22 +266,27 @@ def _bearing(axis: float) -> float:
     return float((90.0 - np.degrees(axis)) % 180.0)
 
 
-def _turn_point(rows: np.ndarray, beyond: int, at_end: bool, xy: np.ndarray, t: np.ndarray,
+def _turn_point(rows: np.ndarray, turn: np.ndarray, at_end: bool, xy: np.ndarray, t: np.ndarray,
                 along: np.ndarray, lateral: np.ndarray) -> tuple[int, float]:
-    """(side, along-axis point) where the turn between a pass end and the run's scan `beyond` it
-    began: in the time between the two scans, at the pass's own speed, the robot drove from the
-    one to that point along the rows, across them, and back to the other. Scans are kept when
-    they lie a step from the last kept one, so the point lies within one step (the pass's
-    longest link) beyond the outer of the two."""
+    """(side, along-axis point) where the turn from a pass's end (`at_end`) or into its start
+    began: `turn` holds the run's scans from the pass outward in time, ending on the other pass's
+    end. Where the turn is sampled (no link of it longer than HEADING_WINDOW_M), the outermost
+    point its scans reach; else, in the time between the two passes, at the pass's own speed, the
+    robot drove on along the rows to that point, across them, and back to the other pass. Scans
+    are kept a step from the last kept one, so that point lies within one step (the pass's longest
+    link) beyond the outer of the two pass ends."""
     inner = rows[::-1] if at_end else rows
-    end = inner[0]
+    end, other = inner[0], turn[-1]
     links = np.hypot(*np.diff(xy[inner], axis=0).T)
+    outward = 1.0 if along[end] >= along[inner[1]] else -1.0
+    chain = np.r_[end, turn]
+    if len(turn) > 1 and np.hypot(*np.diff(xy[chain], axis=0).T).max() <= HEADING_WINDOW_M:
+        return (1 if outward > 0 else 0), outward * float(np.max(outward * along[chain]))
     times = np.abs(np.diff(t[inner]))
     speed = float(np.sum(links) / np.sum(times)) if np.sum(times) > 0 else 0.0
-    outward = 1.0 if along[end] >= along[inner[1]] else -1.0
-    a1, a2 = outward * along[end], outward * along[beyond]
-    path = speed * abs(t[beyond] - t[end])
-    point = (path - abs(lateral[beyond] - lateral[end]) + a1 + a2) / 2
+    a1, a2 = outward * along[end], outward * along[other]
+    path = speed * abs(t[other] - t[end])
+    point = (path - abs(lateral[other] - lateral[end]) + a1 + a2) / 2
     point = float(np.clip(point, max(a1, a2), max(a1, a2) + links.max()))
     return (1 if outward > 0 else 0), outward * point
 
@@ -268,17 +294,21 @@ def _turn_point(rows: np.ndarray, beyond: int, at_end: bool, xy: np.ndarray, t: 
 def _row_ends(found, group: np.ndarray, xy: np.ndarray, t: np.ndarray, along: np.ndarray,
               lateral: np.ndarray) -> dict[int, tuple[float, float]]:
     """(low, high) along-axis end of each inter-row's rows: ROW_END_MARGIN_M inside the median
-    point where its passes' turns began at that end (`_turn_point`). An inter-row with no turn at
+    point where its and its neighbours' turns began at that end (`_turn_point`). An inter-row with no turn at
     an end borrows the nearest inter-row's end; with none at all that end is open."""
     n_groups = int(group.max()) + 1
     turns: list[list[list[float]]] = [[[], []] for _ in range(n_groups)]
     for (rows, before, after), g in zip(found, group):
-        for beyond, at_end in ((before, False), (after, True)):
-            if beyond is not None and len(rows) > 1:
-                side, point = _turn_point(rows, beyond, at_end, xy, t, along, lateral)
+        for turn, at_end in ((before, False), (after, True)):
+            if turn is not None and len(turn) and len(rows) > 1:
+                side, point = _turn_point(rows, turn, at_end, xy, t, along, lateral)
                 turns[g][side].append(point)
+    # with the neighbouring inter-rows' turns: a loop back into the same inter-row reaches
+    # farther out than a turn into another
+    pooled = [[sum((turns[h][side] for h in range(max(g - 1, 0), min(g + 2, n_groups))), [])
+               for side in (0, 1)] for g in range(n_groups)]
     reach = [[None if not turns[g][side] else
-              float(np.median(turns[g][side])) + (ROW_END_MARGIN_M if side == 0 else -ROW_END_MARGIN_M)
+              float(np.median(pooled[g][side])) + (ROW_END_MARGIN_M if side == 0 else -ROW_END_MARGIN_M)
               for side in (0, 1)] for g in range(n_groups)]
     ends = {}
     for g in range(n_groups):
