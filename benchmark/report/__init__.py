@@ -7,6 +7,7 @@ aggregate   the numbers of a cell (a record, one of its splits, one descriptor p
 paper       the seed paper's published tables (package data in paper/)
 tables      the tables, as plain rows; render writes them as Markdown, LaTeX and CSV
 figures     heatmaps, Recall@N curves and latency, with matplotlib
+vineyard    per zone protocol: top-1 outcomes, loop closure, radius sweep, strata, failure maps
 leaderboard the method x protocol standings and the static page reports/index.html
 build       all of it into the output folder
 """
@@ -14,5 +15,5 @@ build       all of it into the output folder
 # What --only and --format accept (here, so that the command line lists them without importing
 # the report's modules).
 PARTS = ("backbones", "params", "dimensionality", "prefixes", "design", "months", "packages",
-         "latency", "records", "curves", "leaderboard")
+         "latency", "records", "curves", "vineyard", "leaderboard")
 FORMATS = ("md", "tex", "csv", "html", "png", "pdf")

@@ -63,6 +63,10 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
     inputs = collect([Path(f) for f in folders])
     report = Report(inputs)
     tables = [TABLES[name](inputs, ci) for name in TABLES if name in parts]
+    if "vineyard" in parts:
+        from vinebench.report import vineyard
+
+        tables += vineyard.tables(inputs)
     figures = _figures(inputs, parts) if set(formats) & set(FIGURE_FORMATS) else {}
 
     def write(rel: str, data: str | bytes) -> None:
@@ -145,6 +149,10 @@ def _figures(inputs: Inputs, parts: Sequence[str]) -> dict[str, list[Figure]]:
             title = f"Recall@N of the design choices on {', '.join(suite.protocols)}"
             out.setdefault("design", []).append(
                 Figure("curves-design", title, figs.draw(figs.recall_curves, title, entries)))
+    if "vineyard" in parts:
+        from vinebench.report import vineyard
+
+        out.update(vineyard.figures(inputs))
     if "latency" in parts and inputs.latency:
         out.setdefault("latency", []).append(
             Figure("latency", "Embedding latency versus points per cloud",
