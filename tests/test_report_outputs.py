@@ -27,7 +27,8 @@ def test_the_same_records_give_the_same_files_byte_for_byte(sample_report, tmp_p
 def test_every_part_is_written(sample_report):
     tables = {p.stem for p in (sample_report / "tables").glob("*.md")}
     assert tables == {"backbones", "params", "dimensionality", "prefixes", "design", "months",
-                      "packages", "seeds", "budget", "latency", "records"}
+                      "packages", "seeds", "budget", "latency", "records",
+                      "vineyard-outcomes-blt_zones", "vineyard-outcomes-tempo_livox_zones"}
     figures = sorted(p.stem for p in (sample_report / "figures").glob("*.png"))
     assert figures == sorted(
         ["curves-blt_zones", "curves-design", "curves-tempo_livox_run2", "curves-tempo_livox_zones",

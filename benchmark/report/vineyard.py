@@ -41,9 +41,13 @@ def _has_scores(entry: Entry) -> bool:
 
 
 def tables(inputs: Inputs) -> list[Table]:
+    """Per zone protocol the outcome table, and the radius and strata tables where a record has
+    the scores."""
     out = []
     for protocol, entries in zone_entries(inputs).items():
-        out += [_outcomes(protocol, entries), _radius(protocol, entries), _strata(protocol, entries)]
+        out.append(_outcomes(protocol, entries))
+        if any(_has_scores(e) for e in entries):
+            out += [_radius(protocol, entries), _strata(protocol, entries)]
     return out
 
 
@@ -112,15 +116,17 @@ def _strata(protocol: str, entries: Sequence[Entry]) -> Table:
     table = Table(f"vineyard-strata-{protocol}", f"Strata on {protocol}", cols, notes=[
         "direction: the database run passed the query's place the same way (within 45 degrees) or "
         "the reverse way, read from the database scan nearest to the query; place: the query's "
-        "row label; campaign: the nearest database scan's campaign against the query's."])
+        "row label; campaign: the nearest database scan's campaign against the query's; month gap: "
+        "the months between them."])
     for entry in entries:
         strata = entry.record.get("strata")
         if not strata:
             continue
-        for group, key in STRATA:
+        gaps = sorted(strata.get("month_gap") or {}, key=int)
+        for group, key in (*STRATA, *(("month_gap", g) for g in gaps)):
             cell = (strata.get(group) or {}).get(key) or {}
             table.rows.append({"record": entry.ref, "method": entry.spec,
-                               "stratum": f"{group} {key.replace('_', ' ')}",
+                               "stratum": f"{group.replace('_', ' ')} {key.replace('_', ' ')}",
                                "r1": cell.get("recall_at_1"), "r1pct": cell.get("recall_at_1pct"),
                                "row_r1": cell.get("row_recall_at_1"), "queries": cell.get("queries")})
     return table
@@ -141,7 +147,8 @@ def figures(inputs: Inputs) -> dict[str, list[Figure]]:
         for entry in scored:
             where = failure_positions(entry)
             if where is not None:
-                title = f"Failure map of {describe(entry)} on {protocol}"
+                title = (f"Failure map of {describe(entry)} on {protocol}: each query scan's most "
+                         "frequent top-1 outcome")
                 group.append(Figure(f"failures-{protocol}-{entry.spec}-{entry.slug}", title,
                                     draw(failure_map, title, entry, *where)))
         title = f"Recall@1 by positive radius on {protocol}"
@@ -165,7 +172,7 @@ def outcome_bars(title: str, entries: Sequence[Entry]):
     ax.set_xlim(0, 100)
     ax.set_xlabel("share of evaluated queries (%)")
     ax.set_title(title)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), ncol=4, frameon=False)
+    fig.legend(loc="outside lower center", ncol=len(CLASSES), frameon=False)
     return fig
 
 
@@ -212,8 +219,10 @@ def radius_sweep(title: str, entries: Sequence[Entry]):
 
 
 def failure_positions(entry: Entry) -> tuple[np.ndarray, np.ndarray, tuple] | None:
-    """(query positions, top-1 class codes, zone squares) of every evaluated query of the record,
-    placed from the store it names; None when that store is not there or holds other data."""
+    """(positions, top-1 class codes, zone squares): one point per query scan of the record,
+    placed from the store it names, with the outcome it had most often over the pairs it was
+    queried in (a tie goes to the later class of CLASSES, a failure before a success); None when
+    that store is not there or holds other data."""
     from vinebench.data.store import DatasetStore
     from vinebench.errors import VinebenchError
     from vinebench.registry import protocol as get_protocol
@@ -231,22 +240,27 @@ def failure_positions(entry: Entry) -> tuple[np.ndarray, np.ndarray, tuple] | No
         splits = proto.splits(table)
     except (VinebenchError, OSError):
         return None
-    xy = table[["easting", "northing"]].to_numpy(np.float64)
-    points, codes = [], []
+    rows, codes = [], []
     for split, doc in zip(splits, rec["splits"]):
         for pair, kept in zip(split.pairs, doc["pairs"]):
             if "top1_class" not in kept or len(kept["top1_class"]) != len(pair.queries):
                 return None
             positive = np.asarray(kept["positive"], bool)
-            points.append(xy[pair.queries][positive])
-            codes.append(np.asarray(kept["top1_class"])[positive])
+            rows.append(np.asarray(pair.queries)[positive])
+            codes.append(np.asarray(kept["top1_class"], np.int64)[positive])
+    if not rows:
+        return None
+    scans, where = np.unique(np.concatenate(rows), return_inverse=True)
+    counts = np.zeros((len(scans), len(CLASSES)), np.int64)
+    np.add.at(counts, (where, np.concatenate(codes)), 1)
+    worst_first = len(CLASSES) - 1 - counts[:, ::-1].argmax(axis=1)
+    xy = table[["easting", "northing"]].to_numpy(np.float64)[scans]
     squares = tuple((c, proto.half_width) for c in proto.centres)
-    return np.concatenate(points), np.concatenate(codes), squares
+    return xy, worst_first, squares
 
 
 def failure_map(title: str, entry: Entry, points: np.ndarray, codes: np.ndarray, squares):
-    """Each evaluated query at its place (queries of several pairs overlap: the worst outcome at a
-    place is drawn last, on top)."""
+    """Each evaluated query scan at its place, coloured by its outcome (failure_positions)."""
     from matplotlib.patches import Rectangle
 
     fig = _figure(6.5, 6.0)
@@ -255,7 +269,7 @@ def failure_map(title: str, entry: Entry, points: np.ndarray, codes: np.ndarray,
     for code, name in enumerate(CLASSES):
         sel = codes == code
         ax.scatter(*(points[sel] - origin).T, s=4, color=OUTCOME_COLOURS[name],
-                   label=f"{name.replace('_', ' ')} ({int(sel.sum())})", linewidths=0)
+                   label=f"{name.replace('_', ' ')} ({int(sel.sum())} scans)", linewidths=0)
     for (cx, cy), half in squares:
         ax.add_patch(Rectangle((cx - half - origin[0], cy - half - origin[1]), 2 * half, 2 * half,
                                fill=False, edgecolor="#444444", linewidth=1.0, linestyle="--"))
