@@ -15,8 +15,8 @@ import numpy as np
 
 METRICS_DOC = {
     "loop_closure": (
-        "Every query of every pair (also those without a database scan within the positive radius) "
-        "is a loop-closure candidate, its top-1 database scan the proposed match, scored by the "
+        "As in the Scan Context and OverlapTransformer evaluations: every query of every pair (also "
+        "those without a database scan within the positive radius) is a loop-closure candidate, its top-1 database scan the proposed match, scored by the "
         "top-1 descriptor distance (Euclidean, or 1 - cosine similarity for cosine methods; for a "
         "re-ranking method the distance of its similarity on the plain descriptors). A query is a "
         "positive when a database scan lies within the positive radius. At threshold t a query is "
@@ -26,7 +26,8 @@ METRICS_DOC = {
         "the largest F1 over the sweep and threshold its t (the smallest such); pr_auc the area "
         "under the precision-recall curve as a step function (sum over thresholds of the recall "
         "gained times the precision there); recall_at_100_precision the largest recall at a "
-        "threshold accepting no false positive (0 when the nearest top-1 is one). Over a record "
+        "threshold accepting no false positive (0 when the smallest top-1 distance is a false "
+        "positive's). Over a record "
         "the queries of all its pairs are pooled."),
     "transfer": (
         "On seasonal and run2-held-out protocols: the threshold maximising F1 on the training "
@@ -46,6 +47,10 @@ METRICS_DOC = {
         "opposite (crossing queries are in neither); place: the query's row label (unknown in "
         "neither); campaign: the nearest database scan's campaign against the query's; month_gap: "
         "the months between them."),
+    "row_recall_at": (
+        "Recall@1..25 where a retrieved scan counts only when it lies within the positive radius "
+        "and, for a query in an inter-row, in the query's inter-row; headland and unknown-row "
+        "queries count by the radius alone (row_queries gives how many of each were evaluated)."),
     "radius_sweep": (
         "Recall@1 and row-aware Recall@1 with the positive radius set to each value, from the same "
         "top-1: a query is evaluated when a database scan lies within that radius."),

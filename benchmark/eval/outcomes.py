@@ -56,7 +56,7 @@ def descriptor_distance(db: np.ndarray, q: np.ndarray, top1: np.ndarray, similar
     """Distance of each query to its top-1 database descriptor: Euclidean, or 1 - cosine, kept
     in float32 precision (as the sidecar holds it, so the scores recompute from it)."""
     a = np.asarray(q, np.float64)
-    b = np.asarray(db, np.float64)[top1]
+    b = np.asarray(db)[top1].astype(np.float64)
     if similarity == "cosine":
         na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
         cos = np.einsum("ij,ij->i", a, b) / np.where(na * nb > 0, na * nb, 1.0)
@@ -82,7 +82,9 @@ def pair_outcomes(ctx: QueryContext, database: np.ndarray, queries: np.ndarray,
     q_row = rows.inter_row[queries]
     q_in_row = rows.place[queries] == IN_ROW
     metres = np.hypot(*(ctx.xy[database][top1] - ctx.xy[queries]).T)
-    within = _top1_within(top1, matches)
+    # the top-1 lies within the radius exactly when the first true match is at rank 0
+    within = np.zeros(n, bool)
+    within[positive] = np.asarray(first_hit, np.int64) == 0
     same_row = q_in_row & (rows.inter_row[database][top1] == q_row)
     row_ok = np.where(q_in_row, same_row, True)
     cls = np.where(within, np.where(row_ok, CORRECT, ADJACENT_ROW),
@@ -104,13 +106,6 @@ def pair_outcomes(ctx: QueryContext, database: np.ndarray, queries: np.ndarray,
             "_month_gap": np.abs(ctx.month[dbn] - ctx.month[queries]),
             "_first_hit": np.asarray(first_hit, np.int64), "_n_database": len(database),
             "_radius": radius}
-
-
-def _top1_within(top1: np.ndarray, matches: Sequence[np.ndarray]) -> np.ndarray:
-    width = int(max(top1.max(initial=0), max((m.max() for m in matches if len(m)), default=0)) + 1)
-    keys = np.concatenate([i * width + np.asarray(m, np.int64) for i, m in enumerate(matches)]
-                          or [np.zeros(0, np.int64)])
-    return np.isin(np.arange(len(top1)) * width + top1, keys)
 
 
 def _row_first_hit(ranked: np.ndarray, matches: Sequence[np.ndarray], db_row: np.ndarray,
