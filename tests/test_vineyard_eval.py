@@ -185,3 +185,19 @@ def test_the_tiny_twins_rows_match_their_layout(tiny_twins_cache, monkeypatch):
         store = default_store(dataset, "tiny", 0)
         got = check(store.table, store_labels(store), dataset)
         assert got["in_row_correct_pct"] >= 95.0 and got["headland_correct_pct"] >= 95.0, (dataset, got)
+
+
+def test_a_top1_distance_is_the_shortest_decimal_of_its_float32():
+    from vinebench.eval.outcomes import descriptor_distance
+
+    rng = np.random.default_rng(1)
+    db = rng.standard_normal((20, 8)).astype(np.float32)
+    q = rng.standard_normal((200, 8)).astype(np.float32)
+    top1 = rng.integers(0, 20, 200)
+    exact = np.linalg.norm(q.astype(np.float64) - db[top1].astype(np.float64), axis=1)
+    got = descriptor_distance(db, q, top1, "euclidean")
+    assert got.tolist() == [float(str(np.float32(v))) for v in exact]
+    assert (got.astype(np.float32) == exact.astype(np.float32)).all()
+    cos = 1 - np.einsum("ij,ij->i", q.astype(np.float64), db[top1].astype(np.float64)) / (
+        np.linalg.norm(q.astype(np.float64), axis=1) * np.linalg.norm(db[top1].astype(np.float64), axis=1))
+    assert np.allclose(descriptor_distance(db, q, top1, "cosine"), cos, atol=1e-6)

@@ -22,10 +22,11 @@ CLASSES = ("correct", "adjacent_row", "same_row_far", "far")
 CORRECT, ADJACENT_ROW, SAME_ROW_FAR, FAR = range(4)
 RADII = (1.0, 2.0, 3.0, 5.0, 7.5, 10.0)
 SAME_DIRECTION_DEG = 45.0
-MRR_CONVENTION = ("mrr: mean over evaluated queries of 1 / (rank of the first true match), a query "
-                  f"whose first true match lies past the top {MAX_N} counting 0; mrr_found: the same "
-                  f"mean over the queries whose first true match lies within the top {MAX_N} "
-                  "(as Wild-Places reports it)")
+MRR_CONVENTION = ("mrr: per pair, the mean over its evaluated queries of 1 / (rank of the first true "
+                  f"match), a query whose first true match lies past the top {MAX_N} counting 0, "
+                  "averaged over pairs as the recalls are; mrr_found: the same over only the "
+                  f"queries whose first true match lies within the top {MAX_N} (as Wild-Places "
+                  "reports it), averaged over the pairs that have such a query")
 
 
 @dataclass(frozen=True)
@@ -53,8 +54,9 @@ class QueryContext:
 
 def descriptor_distance(db: np.ndarray, q: np.ndarray, top1: np.ndarray, similarity: str
                         ) -> np.ndarray:
-    """Distance of each query to its top-1 database descriptor: Euclidean, or 1 - cosine, kept
-    in float32 precision (as the sidecar holds it, so the scores recompute from it)."""
+    """Distance of each query to its top-1 database descriptor: Euclidean, or 1 - cosine, in
+    float32 precision: the shortest decimal that reads back as the same float32 (what the sidecar
+    holds, in about half the digits of a float64, so the scores recompute from it)."""
     a = np.asarray(q, np.float64)
     b = np.asarray(db)[top1].astype(np.float64)
     if similarity == "cosine":
@@ -63,7 +65,7 @@ def descriptor_distance(db: np.ndarray, q: np.ndarray, top1: np.ndarray, similar
         d = 1.0 - np.where(na * nb > 0, cos, 0.0)
     else:
         d = np.linalg.norm(a - b, axis=1)
-    return d.astype(np.float32).astype(np.float64)
+    return d.astype(np.float32).astype(str).astype(np.float64)
 
 
 def pair_outcomes(ctx: QueryContext, database: np.ndarray, queries: np.ndarray,
