@@ -10,14 +10,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vinebench.eval.groundtruth import leakage, true_matches
-from vinebench.eval.vineyard import VineyardScores, score_vineyard
 from vinebench.eval.metrics import PairMetrics, Summary, needed_k, pair_metrics, summarise
+from vinebench.eval.outcomes import QueryContext, pair_outcomes
+from vinebench.eval.vineyard import VineyardScores, score_vineyard
 from vinebench.progress import progress_bar
 
 if TYPE_CHECKING:
     import pandas as pd
-
-    from vinebench.eval.outcomes import QueryContext
 
     from vinebench.protocols.base import Split
 
@@ -83,12 +82,10 @@ def evaluate(table: pd.DataFrame, splits: Sequence[Split],
                 for d in dims:
                     ranked = ranker(db[:, :d], q[:, :d], k)
                     per_dim[d].append(pair_metrics(pair.label, ranked, matches, len(pair.database)))
-                if context is not None:
-                    from vinebench.eval.outcomes import pair_outcomes
-
+                if context is not None:   # `ranked` is the full descriptor's (dims ends with it)
                     own_details.append(pair_outcomes(
-                        context, pair.database, pair.queries, ranked, matches, per_dim[full][-1].first_hit, db, q, similarity,
-                        split.positive_radius))
+                        context, pair.database, pair.queries, ranked, matches,
+                        per_dim[full][-1].first_hit, db, q, similarity, split.positive_radius))
                 advance(1)
             first = len(per_dim[full]) - len(split.pairs)
             own = per_dim[full][first:]
