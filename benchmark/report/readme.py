@@ -17,7 +17,7 @@ from vinebench.atomic import atomic_write_text
 from vinebench.errors import VinebenchError
 from vinebench.report.inputs import collect
 from vinebench.report.render import cell_text
-from vinebench.report.tables import METRICS, ZONE_DATASETS, backbones
+from vinebench.report.tables import METRICS, OTHER_TWIN, ZONE_DATASETS, backbones
 
 BEGIN = "<!-- standings: written by `python -m vinebench.report.readme`, do not edit by hand -->"
 END = "<!-- /standings -->"
@@ -41,6 +41,8 @@ def standings_markdown(folders: list[Path]) -> str:
             rows.append(target)
         target["cells"][row["dataset"]] = row
         for label in row["notes"].split(", "):
+            if label.startswith(OTHER_TWIN):  # one cell's, not the method's: say which
+                label = f"{row['dataset']} on {label}"
             if label and label not in target["labels"]:
                 target["labels"].append(label)
 
