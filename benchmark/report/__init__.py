@@ -11,6 +11,7 @@ figures     heatmaps, Recall@N curves, twin against paper and latency, with matp
 summary     what the numbers are: coverage, rank agreement, twin hardness, training budget
 seeds       the training-seed spread of a cell, and which gaps between methods are differences
 budget      the budget study's table and figure (test Recall@1 against training clouds)
+vineyard    per zone protocol: top-1 outcomes, loop closure, radius sweep, strata, failure maps
 leaderboard the method x protocol standings and the static page reports/index.html
 build       all of it into the output folder
 """
@@ -18,5 +19,5 @@ build       all of it into the output folder
 # What --only and --format accept (here, so that the command line lists them without importing
 # the report's modules).
 PARTS = ("backbones", "params", "dimensionality", "prefixes", "design", "months", "packages",
-         "seeds", "budget", "latency", "records", "curves", "leaderboard")
+         "seeds", "budget", "latency", "records", "curves", "vineyard", "leaderboard")
 FORMATS = ("md", "tex", "csv", "html", "png", "pdf")

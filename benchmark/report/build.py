@@ -16,7 +16,7 @@ from pathlib import Path
 
 from vinebench.atomic import atomic_write_bytes, atomic_write_text, check_writable
 from vinebench.errors import VinebenchError, unknown_name
-from vinebench.report import FORMATS, PARTS, budget, paper, seeds
+from vinebench.report import FORMATS, PARTS, budget, paper, seeds, vineyard
 from vinebench.report import figures as figs
 from vinebench.report.figures import Figure
 from vinebench.report.inputs import Inputs, collect, source_names
@@ -68,6 +68,8 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
     report = Report(inputs)
     studies = {**TABLES, "seeds": seeds.seeds, "budget": budget.budget}
     tables = [studies[name](inputs, ci) for name in PARTS if name in studies and name in parts]
+    if "vineyard" in parts:
+        tables += vineyard.tables(inputs)
     summary = summarise(inputs)
     pending = waiting_figures(inputs, parts, summary)
     figures = _figures(inputs, parts, summary) if set(formats) & set(FIGURE_FORMATS) else {}
@@ -167,6 +169,8 @@ def _figures(inputs: Inputs, parts: Sequence[str], summary: Summary) -> dict[str
                 Figure("curves-design", title, figs.draw(figs.recall_curves, title, entries)))
     if "budget" in parts:
         out["budget"] = budget.figures(inputs)
+    if "vineyard" in parts:
+        out.update(vineyard.figures(inputs))
     if "latency" in parts and inputs.latency:
         out.setdefault("latency", []).append(
             Figure("latency", "Embedding latency versus points per cloud",
