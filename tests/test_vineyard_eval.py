@@ -176,6 +176,7 @@ def test_data_rows_refuses_both_or_neither_source(capsys):
     assert "exactly one" in capsys.readouterr().err
 
 
+@pytest.mark.integration
 def test_the_tiny_twins_rows_match_their_layout(tiny_twins_cache, monkeypatch):
     from vinebench.synth import default_store
     from vinebench.synth.rowcheck import check
