@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -23,7 +24,7 @@ from vinebench.eval.ranking import rank
 from vinebench.hashing import code_hash, config_hash
 from vinebench.methods.base import (SIMILARITIES, DescriptorsByScan, Learned, Method, MethodEntry,
                                     Reranking, Trainable, device_of)
-from vinebench.paths import writable_cache_dir
+from vinebench.paths import portable_name, writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.protocols.base import Protocol
 from vinebench.provenance import provenance
@@ -67,6 +68,7 @@ class RunOptions:
     validation: int | None = None    # training scans held out for the training curve
     continued: bool = False          # --epochs continues the recipe's schedule (a budget study)
     models: Path | None = None       # the model store (default: <cache folder>/models)
+    train_missing: bool = True       # False (--models DIR): a model must be in `models` already
     say: Callable[[str], None] = print  # where the run says that it trains, and which model it uses
 
 
@@ -117,7 +119,7 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
     table = cell.protocol.select(store.table)
     splits = cell.protocol.splits(table)
     t0 = time.perf_counter()
-    trained = train_needed(method, plan, store, table, splits, opts)
+    trained = train_needed(method, plan, store, table, splits, opts, cell.protocol.name)
     train_s = time.perf_counter() - t0
     inputs = record_inputs(cell, method, store, trained)
     if existing is not None:
@@ -209,6 +211,7 @@ def resolve(opts: RunOptions) -> Cell:
             raise VinebenchError(f"method {name!r} is {entry.meta.kind} and takes no --weights")
         check_checkpoint_file(opts.weights)
     _check_training_options(entry, opts)
+    check_models_folder(opts)
     check_writable(opts.out, "--out")
     if opts.cache:
         writable_cache_dir()
@@ -248,15 +251,32 @@ def _check_dataset(protocol: Protocol, store: DatasetStore) -> None:
 def _check_training_options(entry: MethodEntry, opts: RunOptions) -> None:
     given = [flag for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
                                       ("--epochs", opts.epochs), ("--batch-size", opts.batch_size),
-                                      ("--validation", opts.validation))
+                                      ("--validation", opts.validation),
+                                      ("--models", None if opts.train_missing else opts.models))
              if value is not None]
     if given and not entry.meta.learned:
         raise VinebenchError(f"{given[0]} is for learned methods; method {entry.meta.name!r} is "
                              f"{entry.meta.kind} and trains nothing: leave {given[0]} out")
     if given and opts.weights is not None:
-        raise VinebenchError(f"{given[0]} trains a model, but --weights gives one: leave out "
+        does = "finds a trained model" if given[0] == "--models" else "trains a model"
+        raise VinebenchError(f"{given[0]} {does}, but --weights gives one: leave out "
                              f"{given[0]} or --weights")
-    for flag, value in (("--epochs", opts.epochs), ("--batch-size", opts.batch_size)):
+    check_training_values(opts.recipe, opts.epochs, opts.batch_size)
+    if any(flag != "--models" for flag in given):  # the plan they make, before any data is read
+        from vinebench.nn.runtime import resolve_device
+        from vinebench.train.cells import plan_for
+
+        plan_for(opts.method, opts.recipe, resolve_device(opts.device).type, opts.epochs,
+                 opts.batch_size, opts.train_seed, opts.validation, opts.continued)
+
+
+def check_training_values(recipe: str = "auto", epochs: int | None = None,
+                          batch_size: int | None = None) -> None:
+    """A known recipe name and positive counts: what every command that trains checks first."""
+    from vinebench.train.recipes import recipe as get_recipe
+
+    get_recipe(recipe)
+    for flag, value in (("--epochs", epochs), ("--batch-size", batch_size)):
         if value is not None and value < 1:
             raise VinebenchError(f"{flag} {value}: give a positive number")
 
@@ -285,16 +305,52 @@ def training_plan(cell: Cell, method: Method, opts: RunOptions) -> TrainingPlan 
 
 
 def train_needed(method: Method, plan: TrainingPlan | None, store: DatasetStore, table, splits,
-                 opts: RunOptions) -> Trained | None:
-    """The model of each of the splits' training sets, found in the model store or trained."""
+                 opts: RunOptions, protocol: str | None = None) -> Trained | None:
+    """The model of each of the splits' training sets, found in the model store or trained
+    (unless opts.train_missing is False: then a missing model is an error)."""
     if plan is None:
         return None
     from vinebench.train.cells import models_for_splits
     from vinebench.train.modelstore import ModelStore
 
-    return Trained(plan, models_for_splits(method, store, table, splits, plan,
-                                           models=ModelStore(opts.models), quiet=opts.quiet,
-                                           say=opts.say))
+    return Trained(plan, models_for_splits(
+        method, store, table, splits, plan, models=ModelStore(opts.models), quiet=opts.quiet,
+        say=opts.say, protocol=protocol,
+        train_command=None if opts.train_missing else train_command(opts)))
+
+
+def train_command(opts: RunOptions) -> str:
+    """The `vinebench train` that makes the models a run with these options uses."""
+    words = ["vinebench", "train", "--method", opts.method, "--protocol", opts.protocol]
+    if opts.data is not None:
+        words += ["--data", str(opts.data)]
+    elif opts.preset.name != PRESETS["default"].name:
+        words += ["--preset", opts.preset.name]
+    for flag, value in (("--recipe", None if opts.recipe == "auto" else opts.recipe),
+                        ("--epochs", opts.epochs), ("--batch-size", opts.batch_size),
+                        ("--seed", opts.train_seed), ("--validation", opts.validation),
+                        ("--device", opts.device), ("--models", opts.models)):
+        if value is not None:
+            words += [flag, str(value)]
+    if opts.continued:  # a longer budget continues the recipe's model, as `train --resume` does
+        words.append("--resume")
+    return shlex.join(words)
+
+
+def check_models_folder(opts: RunOptions) -> None:
+    """--models DIR without training: DIR must hold a complete model of the method, checked
+    before any data is opened (a twin can take minutes to build)."""
+    if opts.train_missing or opts.models is None:
+        return
+    from vinebench.train.modelstore import MissingModelError, ModelStore
+
+    folder = Path(opts.models)
+    if not folder.is_dir():
+        raise MissingModelError(f"--models {folder}: no such folder; train a model into it "
+                                f"with `{train_command(opts)}`")
+    if not ModelStore(folder).kept(opts.method):
+        raise MissingModelError(f"--models {folder} holds no complete {opts.method} model; train "
+                                f"one with `{train_command(opts)}`")
 
 
 def training_doc(trained: Trained | None, splits) -> dict | None:
@@ -338,10 +394,36 @@ def record_inputs(cell: Cell, method: Method, store: DatasetStore,
                 **({"descriptors": method.source} if isinstance(method, DescriptorsByScan) else {})},
         protocol={"name": cell.protocol.name, "kind": cell.protocol.kind,
                   "hash": cell.protocol.hash(), "config": cell.protocol.config()},
-        dataset={"name": store.dataset, "fingerprint": store.fingerprint,
-                 "synthetic": store.synthetic, "store": str(store.root),
-                 "source": store.meta.get("source", {})},
-        code_hash=code_hash(method))
+        dataset=dataset_doc(store), code_hash=code_hash(method))
+
+
+def dataset_doc(store: DatasetStore) -> dict:
+    """A record's `dataset`: what identifies the store (its fingerprint), with no path of this
+    machine: `store` is `<cache>/...` for a store under the cache folder, else the store folder's
+    name, and each ingested run's `inputs` keep their file or folder names only."""
+    return {"name": store.dataset, "fingerprint": store.fingerprint, "synthetic": store.synthetic,
+            "store": portable_name(store.root),
+            "source": without_input_paths(store.meta.get("source", {}))}
+
+
+def without_input_paths(source: dict) -> dict:
+    """A store's `source` with the `inputs` of each ingested run (the bags it was read from, by
+    their paths on the machine that ingested them) cut to their names; a twin's ingest is under
+    `ingest`."""
+    def runs_named(doc: dict) -> dict:
+        runs = doc.get("runs")
+        if not isinstance(runs, dict):
+            return doc
+        return {**doc, "runs": {key: {**run, "inputs": [PurePath(str(p)).name for p in run["inputs"]]}
+                                if isinstance(run, dict) and isinstance(run.get("inputs"), list)
+                                else run for key, run in runs.items()}}
+
+    if not isinstance(source, dict):
+        return source
+    out = runs_named(source)
+    if isinstance(out.get("ingest"), dict):
+        out = {**out, "ingest": runs_named(out["ingest"])}
+    return out
 
 
 def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
@@ -515,7 +597,8 @@ def _descriptor_override(entry: MethodEntry, opts: RunOptions) -> dict:
         return {}
     if opts.descriptors is None:
         raise VinebenchError(f"method {name!r} needs --descriptors FILE: one descriptor per scan in "
-                             "a .npy, .npz or .h5 file (README, 'Descriptors computed elsewhere')")
+                             "a .npy, .npz or .h5 file (docs/interop.md, 'Descriptors computed "
+                             "elsewhere')")
     if opts.similarity not in SIMILARITIES:
         given_as = "" if opts.similarity is None else f", not {opts.similarity!r}"
         raise VinebenchError(f"method {name!r} needs --similarity {' or '.join(SIMILARITIES)}"
