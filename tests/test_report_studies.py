@@ -135,9 +135,27 @@ def test_a_cell_trained_with_several_seeds_shows_its_spread_beside_the_interval(
                 "seeds 7, 42, 1234 (seeds table)")
     table = TABLES["backbones"](inputs, True)
     notes = {(r["method"], r["record"]): r["notes"] for r in table.rows if r["record"]}
-    assert sum(expected in n for (m, _), n in notes.items() if m == "minkunext") == 3
+    # the cell's own record stands in the table, with the spread of all three beside it
+    assert [expected in n for (m, _), n in notes.items() if m == "minkunext"] == [True]
     assert not any("seed spread" in n for (m, _), n in notes.items() if m == "minkunext_vine")
     (ci_note,) = [n for n in table.notes if n.startswith("95% CI")]
     assert "training seeds" in ci_note and "seeds table" in ci_note
     board = {r["record"]: r["notes"] for r in leaderboard(inputs, True).rows}
     assert sum(n.endswith(expected) for n in board.values()) == 3
+
+
+def test_the_backbone_table_shows_a_cells_own_record_and_not_its_seed_or_budget_variants(tmp_path):
+    from vinebench.report.tables import backbones
+
+    root = tmp_path / "results"
+    save(root, learned("minkunext_vine", "blt_zones", 60))
+    save(root, learned("minkunext_vine", "blt_zones", 50, seed=7), "-seed7")
+    save(root, learned("minkunext_vine", "blt_zones", 70, epochs=6), "-epochs6")
+    save(root, learned("minkunext", "blt_zones", 40, seed=7), "-seed7")  # no record of its own
+    inputs = collect([root])
+    assert sorted(e.variant for e in inputs.entries) == ["", "-epochs6", "-seed7", "-seed7"]
+    rows = [r for r in backbones(inputs, ci=False).rows if r["dataset"] == "BLT"
+            and r["method"] in ("minkunext_vine", "minkunext")]
+    ours = {r["method"]: r["r1"] for r in rows if r["r1"] is not None}
+    assert len([r for r in rows if r["method"] == "minkunext_vine"]) == 1
+    assert ours == {"minkunext_vine": pytest.approx(60.0), "minkunext": pytest.approx(40.0)}

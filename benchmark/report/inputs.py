@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 from vinebench import results
 from vinebench.hashing import config_hash
@@ -38,6 +38,13 @@ class Entry:
     @property
     def method(self) -> str:
         return self.record["method"]["name"]
+
+    @property
+    def variant(self) -> str:
+        """What the record's file name adds to the method spec: `-seed<S>` or `-epochs<N>` for a
+        cell trained otherwise than by its recipe (vinebench.runner.record_tag), else empty."""
+        stem = PurePosixPath(self.source).name.removesuffix(".json")
+        return stem[len(self.spec):] if stem.startswith(self.spec) else ""
 
     @property
     def protocol(self) -> str:

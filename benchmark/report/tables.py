@@ -195,12 +195,17 @@ def add_notes(table: Table, *notes: str | None) -> Table:
 
 
 class Cells:
-    """The entries of each (method spec, protocol), in report order."""
+    """The entries of each (method spec, protocol), in report order. A record of another training
+    seed or budget than the recipe's (`Entry.variant`) stands in for its cell only when the cell
+    has no record of its own: the seed spread and the budget study show the others."""
 
     def __init__(self, inputs: Inputs):
         self._by_cell: dict[tuple[str, str], list[Entry]] = defaultdict(list)
         for entry in inputs.entries:
             self._by_cell[(entry.spec, entry.protocol)].append(entry)
+        for cell, entries in self._by_cell.items():
+            own = [e for e in entries if not e.variant]
+            self._by_cell[cell] = own or entries
 
     def of(self, spec: str, protocol: str) -> list[Entry | None]:
         """The cell's entries, or [None] when it has none (a row with the paper alone)."""
