@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from sklearn.neighbors import KDTree
 
+_BRUTE_FORCE_PAIRS = 4_000_000  # (query, database scan) distances above which a KD-tree is faster
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -17,13 +19,21 @@ def true_matches(db_xy: np.ndarray, query_xy: np.ndarray, radius: float) -> list
     """For each query, the sorted indices of database positions within `radius` (inclusive)."""
     db_xy = np.asarray(db_xy, dtype=np.float64).reshape(-1, 2)
     query_xy = np.asarray(query_xy, dtype=np.float64).reshape(-1, 2)
+    if len(query_xy) == 0:
+        return []
     if len(db_xy) == 0:
         return [np.zeros(0, dtype=np.int64) for _ in range(len(query_xy))]
     # UTM coordinates are large; centre them so the distances keep their precision.
     origin = db_xy.mean(axis=0)
-    tree = KDTree(db_xy - origin)
-    found = tree.query_radius(query_xy - origin, r=radius)
-    return [np.sort(f).astype(np.int64) for f in found]
+    db_c, q_c = db_xy - origin, query_xy - origin
+    if len(db_xy) * len(query_xy) > _BRUTE_FORCE_PAIRS:
+        found = KDTree(db_c).query_radius(q_c, r=radius)
+        return [np.sort(f).astype(np.int64) for f in found]
+    # The tree's test, without its per-call overhead: dx^2 + dy^2 <= r^2, summed in that order.
+    dx = q_c[:, None, 0] - db_c[None, :, 0]
+    dy = q_c[:, None, 1] - db_c[None, :, 1]
+    query, index = np.nonzero(dx * dx + dy * dy <= radius * radius)
+    return np.split(index.astype(np.int64), np.searchsorted(query, np.arange(1, len(query_xy))))
 
 
 def leakage(table: pd.DataFrame, split: Split) -> float | None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -42,7 +42,11 @@ class PairMetrics:
     first_hit: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        for key in ("recall_at", "first_hit"):
+            if out[key] is not None:
+                out[key] = list(out[key])
+        return out
 
 
 MISS = -1  # first_hit of a query whose true matches were all ranked past the retrieved k
@@ -87,8 +91,8 @@ def from_first_hit(label: str, first_hit: np.ndarray | Sequence[int], n_database
     r1pct = float((ranks < one_percent(n_database)).mean() * 100.0)
     within = ranks < MAX_N
     rr = np.where(within, 1.0 / (np.where(within, ranks, 0) + 1.0), 0.0)
-    return PairMetrics(label, n_database, evaluated, queries_skipped, [float(r) for r in recall],
-                       r1pct, float(rr.mean()), [int(r) for r in first_hit])
+    return PairMetrics(label, n_database, evaluated, queries_skipped, recall.tolist(),
+                       r1pct, float(rr.mean()), first_hit.tolist())
 
 
 @dataclass
