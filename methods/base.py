@@ -80,6 +80,17 @@ def embed_each(describe: Callable[[np.ndarray], np.ndarray], clouds: Sequence[np
 
 # ---- optional capabilities: the runner checks them with isinstance ------------------------------
 @runtime_checkable
+class Staged(Protocol):
+    """A method whose embed() is an input step per cloud, then the network (or descriptor) on
+    those inputs: embed(clouds) == embed_inputs([network_input(c) for c in clouds]).
+    `vinebench bench embed` times the two apart."""
+
+    def network_input(self, cloud: np.ndarray) -> Any: ...
+
+    def embed_inputs(self, inputs: Sequence[Any], progress: Progress | None = None) -> np.ndarray: ...
+
+
+@runtime_checkable
 class Reranking(Protocol):
     """A method that ranks a database itself instead of by plain descriptor similarity."""
 

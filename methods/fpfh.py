@@ -36,17 +36,26 @@ class FPFH:
     def __init__(self, config: dict[str, Any]):
         self.config = dict(config)
 
-    def describe(self, cloud: np.ndarray) -> np.ndarray:
+    def network_input(self, cloud: np.ndarray) -> np.ndarray | None:
+        """The voxel-downsampled (M, 3) float64 points of one cloud, or None when fewer than
+        `min_points` remain (its descriptor is all zero)."""
+        o3d = import_whole("open3d")
+        c = self.config
+        xyz = np.asarray(cloud)[:, :3].astype(np.float64)
+        if len(xyz) < int(c["min_points"]):
+            return None
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+        points = np.asarray(pcd.voxel_down_sample(float(c["voxel"])).points)
+        return points if len(points) >= int(c["min_points"]) else None
+
+    def describe_points(self, points: np.ndarray | None) -> np.ndarray:
+        """The descriptor of a `network_input`."""
         o3d = import_whole("open3d")
         c = self.config
         out = np.zeros(DIM, dtype=np.float32)
-        xyz = np.asarray(cloud)[:, :3].astype(np.float64)
-        if len(xyz) < int(c["min_points"]):
+        if points is None:
             return out
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
-        pcd = pcd.voxel_down_sample(float(c["voxel"]))
-        if len(pcd.points) < int(c["min_points"]):
-            return out
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(
             radius=float(c["normal_radius"]), max_nn=int(c["normal_max_nn"])))
         pcd.orient_normals_to_align_with_direction(np.array([0.0, 0.0, 1.0]))
@@ -59,7 +68,17 @@ class FPFH:
             out[:] = mean / norm
         return out
 
+    def describe(self, cloud: np.ndarray) -> np.ndarray:
+        return self.describe_points(self.network_input(cloud))
+
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
+        return self._each(self.describe, clouds, progress)
+
+    def embed_inputs(self, inputs: Sequence[np.ndarray | None],
+                     progress: Progress | None = None) -> np.ndarray:
+        return self._each(self.describe_points, inputs, progress)
+
+    def _each(self, describe, items, progress: Progress | None) -> np.ndarray:
         o3d = import_whole("open3d")
         # Open3D's thread limit (TBB; OMP_NUM_THREADS is ignored) is process-wide: set it for this call.
         set_threads = getattr(o3d.utility, "set_max_threads", None)
@@ -68,7 +87,7 @@ class FPFH:
         if set_threads is not None:
             set_threads(int(self.config["threads"]))
         try:
-            return embed_each(self.describe, clouds, DIM, progress)
+            return embed_each(describe, items, DIM, progress)
         finally:
             if set_threads is not None:
                 set_threads(previous)

@@ -82,11 +82,13 @@ class SparseNetMethod(LearnedMethod):
 
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
         self.require_weights()
-        return self._embed_voxels([self.voxelise(c) for c in clouds], progress)
+        return self.embed_inputs([self.voxelise(c) for c in clouds], progress)
 
-    def _embed_voxels(self, voxels: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
+    def embed_inputs(self, voxels: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
+        """Descriptors of the clouds' voxel coordinates (`network_input`)."""
         import torch
 
+        self.require_weights()
         from vinebench.nn import SparseTensor
 
         out = np.zeros((len(voxels), self.meta.dim), dtype=np.float32)

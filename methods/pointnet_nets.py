@@ -68,14 +68,16 @@ class TNet(nn.Module):
             self.bn4 = nn.BatchNorm1d(512)
             self.bn5 = nn.BatchNorm1d(256)
 
+    def _bn(self, name: str) -> nn.Module | None:
+        return getattr(self, name) if self.use_bn else None
+
     def _norm(self, name: str, x: torch.Tensor) -> torch.Tensor:
         return channel_norm(getattr(self, name), x) if self.use_bn else x
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = F.relu(self._norm("bn1", pointwise(self.conv1, x)))
-        x = F.relu(self._norm("bn2", pointwise(self.conv2, x)))
-        x = F.relu(self._norm("bn3", pointwise(self.conv3, x)))
-        x = x.amax(dim=1)
+        x = conv_norm(self.conv1, self._bn("bn1"), x, relu=True)
+        x = conv_norm(self.conv2, self._bn("bn2"), x, relu=True)
+        x = max_over_points(self.conv3, self._bn("bn3"), x)
         x = F.relu(self._norm("bn4", self.fc1(x)))
         x = F.relu(self._norm("bn5", self.fc2(x)))
         eye = torch.eye(self.k, dtype=x.dtype, device=x.device).reshape(1, -1)
@@ -95,6 +97,52 @@ def channel_norm(norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
     c = x.shape[-1]
     flat = x.reshape(-1, c, 1, 1) if isinstance(norm, nn.BatchNorm2d) else x.reshape(-1, c)
     return norm(flat).view(x.shape)
+
+
+# Inference folds each BatchNorm (then a per-channel affine map of its running statistics) into
+# the matrix product before it, and takes ReLU after a max pool (both are monotone), so a layer
+# costs one product and no passes over its output for the norm: the same values to float
+# rounding. Training, and evaluation with gradients, take the plain layers.
+
+
+def _folding(norm: nn.Module | None) -> bool:
+    return norm is not None and not norm.training and not torch.is_grad_enabled()
+
+
+def folded(weight: torch.Tensor, bias: torch.Tensor | None,
+           norm: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+    """(C_out, C_in) weight and bias of an eval-mode BatchNorm applied after x W^T + bias."""
+    alpha = norm.weight / torch.sqrt(norm.running_var + norm.eps)
+    beta = norm.bias - norm.running_mean * alpha
+    return weight * alpha[:, None], beta if bias is None else bias * alpha + beta
+
+
+def conv_norm(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor,
+              relu: bool = False) -> torch.Tensor:
+    """norm(pointwise(conv, x)), then ReLU when `relu`; without a norm, the product alone."""
+    if _folding(norm):
+        y = F.linear(x, *folded(conv.weight.flatten(1), conv.bias, norm))
+    elif not torch.is_grad_enabled() and norm is None:
+        y = pointwise(conv, x)
+    else:
+        y = pointwise(conv, x)
+        if norm is not None:
+            y = channel_norm(norm, y)
+        return F.relu(y) if relu else y
+    return y.relu_() if relu else y
+
+
+def max_over_points(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor) -> torch.Tensor:
+    """relu(norm(pointwise(conv, x))) of (B, N, C_in) features, max-pooled over the N points."""
+    if torch.is_grad_enabled() or (norm is not None and norm.training):
+        return conv_norm(conv, norm, x, relu=True).amax(dim=1)
+    weight, bias = conv.weight.flatten(1), conv.bias
+    if norm is not None:
+        weight, bias = folded(weight, bias, norm)
+    pooled = F.linear(x, weight).amax(dim=1)
+    if bias is not None:
+        pooled += bias
+    return pooled.relu_()
 
 
 class GatingContext(nn.Module):
@@ -133,7 +181,11 @@ class NetVLADLoupe(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, n, d = x.shape
-        logits = self.bn1((x @ self.cluster_weights).reshape(-1, self.cluster_size))
+        if _folding(self.bn1):
+            weight, bias = folded(self.cluster_weights.T, None, self.bn1)
+            logits = F.linear(x, weight, bias)
+        else:
+            logits = self.bn1((x @ self.cluster_weights).reshape(-1, self.cluster_size))
         assign = torch.softmax(logits.view(b, n, self.cluster_size), dim=-1)      # (B, N, K)
         centres = assign.sum(dim=1, keepdim=True) * self.cluster_weights2          # (B, D, K)
         vlad = (assign.transpose(1, 2) @ x).transpose(1, 2) - centres              # (B, D, K)
@@ -163,12 +215,12 @@ class PointNetFeatures(nn.Module):
     def forward(self, xyz: torch.Tensor) -> torch.Tensor:
         """(B, N, 3) points -> (B, N, 1024) point features."""
         x = xyz @ self.stn(xyz)
-        x = F.relu(channel_norm(self.bn1, pointwise(self.conv1, x)))
-        x = F.relu(channel_norm(self.bn2, pointwise(self.conv2, x)))                # (B, N, 64)
+        x = conv_norm(self.conv1, self.bn1, x, relu=True)
+        x = conv_norm(self.conv2, self.bn2, x, relu=True)                            # (B, N, 64)
         x = x @ self.feature_trans(x)
-        x = F.relu(channel_norm(self.bn3, pointwise(self.conv3, x)))
-        x = F.relu(channel_norm(self.bn4, pointwise(self.conv4, x)))
-        return channel_norm(self.bn5, pointwise(self.conv5, x))
+        x = conv_norm(self.conv3, self.bn3, x, relu=True)
+        x = conv_norm(self.conv4, self.bn4, x, relu=True)
+        return conv_norm(self.conv5, self.bn5, x)
 
 
 def knn(points: torch.Tensor, k: int) -> torch.Tensor:
@@ -205,17 +257,24 @@ def gather_neighbours(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     return torch.gather(x, 1, flat).view(b, n, index.shape[2], c)
 
 
-def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
+def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d,
+              norm: nn.Module | None = None) -> torch.Tensor:
     """A 1x1 convolution (2C -> C') of the edge features [f_i, f_j - f_i] of (B, N, C) features
-    at (B, N, k) neighbour indices -> (B, N, k, C').
+    at (B, N, k) neighbour indices, then `norm` and ReLU -> (B, N, k, C').
 
     With W = [W_c, W_d], an edge gives (W_c - W_d) f_i + W_d f_j + b: both terms are computed per
     point and the second gathered, which spares the convolution over N x k edges.
     """
     c = x.shape[2]
-    w = conv.weight.flatten(1)
-    own = F.linear(x, w[:, :c] - w[:, c:], conv.bias)
-    return own.unsqueeze(2) + gather_neighbours(F.linear(x, w[:, c:]), near)
+    w, bias = conv.weight.flatten(1), conv.bias
+    fold = _folding(norm)
+    if fold:
+        w, bias = folded(w, bias, norm)
+    own = F.linear(x, w[:, :c] - w[:, c:], bias)
+    y = gather_neighbours(F.linear(x, w[:, c:]), near).add_(own.unsqueeze(2))
+    if fold:
+        return y.relu_()
+    return F.relu(channel_norm(norm, y) if norm is not None else y)
 
 
 class LPDFeatures(nn.Module):
@@ -244,20 +303,24 @@ class LPDFeatures(nn.Module):
         """(B, N, 13): xyz, then the ten local features -> (B, N, 1024) point features."""
         xyz, local = points[..., :3], points[..., 3:]
         x = torch.cat([xyz @ self.stn(xyz), local], dim=2)
-        x = F.relu(pointwise(self.conv1, x))
-        x = F.relu(pointwise(self.conv2, x))                                    # (B, N, 64)
+        x = conv_norm(self.conv1, None, x, relu=True)
+        x = conv_norm(self.conv2, None, x, relu=True)                            # (B, N, 64)
         # feature-space graph: neighbours in the transformed space, edges of the untransformed
         near = knn(x @ self.feature_trans(x), self.k)
-        x = F.relu(channel_norm(self.dg_bn1, edge_conv(x, near, self.dg_conv1)))  # (B, N, k, 64)
-        x = F.relu(channel_norm(self.dg_bn2, pointwise(self.dg_conv2, x))).amax(dim=2)
+        x = edge_conv(x, near, self.dg_conv1, self.dg_bn1)                        # (B, N, k, 64)
+        x = F.relu(conv_norm(self.dg_conv2, self.dg_bn2, x).amax(dim=2))
         # cartesian graph: neighbours in xyz (before the input transform), their features; the
-        # first 1x1 convolution commutes with the gather.
-        x = gather_neighbours(pointwise(self.sn_conv1, x), knn(xyz, self.k))
-        x = F.relu(channel_norm(self.sn_bn1, x))
-        x = F.relu(channel_norm(self.sn_bn2, pointwise(self.sn_conv2, x))).amax(dim=2)
-        x = F.relu(pointwise(self.conv3, x))
-        x = F.relu(pointwise(self.conv4, x))
-        x = F.relu(pointwise(self.conv5, x))
+        # first 1x1 convolution, its norm and ReLU commute with the gather at inference.
+        near = knn(xyz, self.k)
+        if _folding(self.sn_bn1):
+            x = gather_neighbours(conv_norm(self.sn_conv1, self.sn_bn1, x, relu=True), near)
+        else:
+            x = gather_neighbours(pointwise(self.sn_conv1, x), near)
+            x = F.relu(channel_norm(self.sn_bn1, x))
+        x = F.relu(conv_norm(self.sn_conv2, self.sn_bn2, x).amax(dim=2))
+        x = conv_norm(self.conv3, None, x, relu=True)
+        x = conv_norm(self.conv4, None, x, relu=True)
+        x = conv_norm(self.conv5, None, x, relu=True)
         return F.normalize(x, dim=2)
 
 

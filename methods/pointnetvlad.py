@@ -96,20 +96,28 @@ class PointNetMethod(LearnedMethod):
 
     # ---- embedding ---------------------------------------------------------------------------
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
+        self.require_weights()
+        return self._embed(lambda i: self._input(i, clouds[i]), len(clouds), progress)
+
+    def embed_inputs(self, inputs: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
+        """Descriptors of the clouds' network inputs (`network_input`)."""
+        self.require_weights()
+        return self._embed(lambda i: inputs[i], len(inputs), progress)
+
+    def _embed(self, input_of, n: int, progress: Progress | None) -> np.ndarray:
         import torch
 
-        self.require_weights()
-        out = np.empty((len(clouds), self.meta.dim), dtype=np.float32)
+        out = np.empty((n, self.meta.dim), dtype=np.float32)
         training = self.net.training
         self.net.eval()
         try:
             with torch.inference_mode():
-                for start in range(0, len(clouds), self.batch_size):
-                    chunk = clouds[start:start + self.batch_size]
-                    x = self._stack([self._input(start + i, c) for i, c in enumerate(chunk)])
-                    out[start:start + len(chunk)] = self.forward(x).float().cpu().numpy()
+                for start in range(0, n, self.batch_size):
+                    stop = min(n, start + self.batch_size)
+                    x = self._stack([input_of(i) for i in range(start, stop)])
+                    out[start:stop] = self.forward(x).float().cpu().numpy()
                     if progress is not None:
-                        progress(len(chunk))
+                        progress(stop - start)
         finally:
             self.net.train(training)
         return out

@@ -214,12 +214,13 @@ def test_the_training_adapter_batches_clouds_and_keeps_gradients():
     assert m.net.training  # embed leaves the mode it found
 
 
-def test_bench_embed_times_the_untrained_networks(tmp_path):
+def test_bench_embed_times_the_untrained_networks(tmp_path, zone_store):
     out = tmp_path / "embed.json"
-    assert main(["bench", "embed", "--method", "pointnetvlad", "--points", "3000", "--scans", "2",
-                 "--repeats", "1", "--output", str(out)]) == 0
+    assert main(["bench", "embed", "--method", "pointnetvlad", "--data", str(zone_store),
+                 "--scans", "2", "--output", str(out)]) == 0
     (row,) = json.loads(out.read_text())["rows"]
-    assert row["method"] == "pointnetvlad" and 0 < row["input_ms_per_scan"] < row["ms_per_scan"]
+    assert row["method"] == "pointnetvlad" and row["scans"] == 2
+    assert 0 < row["split"]["preprocess"] < row["split"]["network"] and row["bound_s"] > 0
     m = build_for_benchmark("lpdnet", device="cpu", points=256, no_such_setting=1)
     assert m.weights_hash is None and m.embed(clouds(1)).shape == (1, 256)
     (lat,) = latency_measure(["pointnetvlad"], [2000], device="cpu", warmup=0, repeats=1)
