@@ -66,13 +66,17 @@ def test_latency_command_writes_json(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["rows"] == doc["rows"]
 
 
-def test_embed_benchmark_times_untrained_networks_and_their_input_step(tmp_path):
+def test_embed_benchmark_splits_a_stores_scans_into_read_preprocess_network(tmp_path, zone_store):
     out = tmp_path / "embed.json"
-    assert main(["bench", "embed", "--method", "minkloc3dv2,random", "--points", "2000",
-                 "--scans", "2", "--repeats", "1", "--output", str(out)]) == 0
+    assert main(["bench", "embed", "--method", "minkloc3dv2,random", "--data", str(zone_store),
+                 "--scans", "3", "--output", str(out)]) == 0
     learned, handcrafted = json.loads(out.read_text())["rows"]
-    assert 0 < learned["input_ms_per_scan"] < learned["ms_per_scan"]
-    assert handcrafted["input_ms_per_scan"] is None
+    assert learned["scans"] == 3 and learned["points_per_scan"] == 200
+    assert set(learned["split"]) == {"read", "preprocess", "network", "other"}
+    assert learned["split"]["preprocess"] > 0 and learned["split"]["network"] > 0
+    assert 0 < learned["bound_s"] and learned["scans_per_s"] > 0
+    # a method without an input step: all of embed() is its descriptor, no compute bound
+    assert handcrafted["split"]["preprocess"] == 0 and handcrafted["bound_s"] is None
 
 
 def test_engine_rows_compare_each_convolution_with_its_matmuls():

@@ -3,6 +3,7 @@
 MODULES = (
     "vinebench.bench.retrieval",
     "vinebench.bench.embed",
+    "vinebench.bench.evaluate",
     "vinebench.bench.synth",
     "vinebench.bench.ingest",
     "vinebench.bench.latency",

@@ -26,8 +26,10 @@ def machine() -> dict:
             "cpus": os.cpu_count(), "python": platform.python_version(), "node": platform.node()}
 
 
-def report(args: argparse.Namespace, name: str, rows: list[dict], extra: dict | None = None) -> None:
-    """Write {benchmark, date, machine, rows, ...} to --output and print it as a table or JSON."""
+def report(args: argparse.Namespace, name: str, rows: list[dict], extra: dict | None = None,
+           table: list[dict] | None = None) -> None:
+    """Write {benchmark, date, machine, rows, ...} to --output and print it as JSON, or as a
+    table of `table` (default: the rows)."""
     doc = {"benchmark": name, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "machine": machine(), **(extra or {}), "rows": rows}
     text = json.dumps(doc, indent=2) + "\n"
@@ -35,5 +37,5 @@ def report(args: argparse.Namespace, name: str, rows: list[dict], extra: dict | 
     if args.json:
         print(text, end="")
     else:
-        print(tabulate(rows, headers="keys", floatfmt=".4g"))
+        print(tabulate(rows if table is None else table, headers="keys", floatfmt=".4g"))
         print(f"written to {args.output}")

@@ -1,32 +1,51 @@
-"""`vinebench bench embed --method M[,M2...]`: scans per second of methods' embed(), side by side.
+"""`vinebench bench embed --method M[,M2...]`: scans per second of methods' embedding of real scans.
 
-Learned methods run on their seeded initial weights (speed does not depend on them). For a learned
-method the row also gives `input_ms_per_scan`, the time of its input step alone (`network_input`:
-the voxels of the Minkowski family; the 4,096 points of PointNetVLAD, and LPD-Net's points with
-their local features), so the network's share is the difference.
+The scans are those of one sensor of a dataset store (`--data STORE`, or the synthetic twin of
+`--dataset` at `--preset`, the default TEMPO-VINE twin's Livox scans unless told otherwise),
+`--scans` of them spread evenly over the sensor's table. Each method's time is split into
+- read: reading the scans from the store and checking them (the checksum and clean_cloud),
+- preprocess: the method's input step (`network_input`: filter, normalise, voxelise or sample),
+- network: the network, or for a handcrafted method its descriptor, on those inputs
+  (`embed_inputs`),
+- other: the rest of the method's embed() (batching, copies).
+A method without that split (`Staged`) counts all of embed() as network. `scans_per_s` is the
+scans over read plus embed(). `bound_s` is the compute bound of the network part: the
+floating-point operations of its matrix products and convolutions (counted by torch's
+FlopCounterMode on the same inputs) at the speed a 2,048 x 2,048 float32 matmul reaches in the
+same run; None for a method without a torch network. Learned methods run on their seeded initial
+weights (speed does not depend on them).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
 from vinebench.bench.common import add_output_options, report
+from vinebench.commands.run import add_data_options
+from vinebench.errors import DataError, VinebenchError
+
+MATMUL_SIZE = 2048
 
 
 def register(sub) -> None:
-    p = sub.add_parser("embed", help="scans per second of a method's embed() on random scans")
+    p = sub.add_parser("embed", help="scans per second of a method's embedding of a store's scans, "
+                                     "split into read, preprocess, network and other")
     p.add_argument("--method", required=True, help="method name(s), comma-separated (name or name+variant)")
-    p.add_argument("--points", type=int, default=30_000, help="points per scan (default %(default)s)")
-    p.add_argument("--scans", type=int, default=100, help="scans per timed pass (default %(default)s)")
-    p.add_argument("--repeats", type=int, default=3)
+    add_data_options(p)
+    p.add_argument("--dataset", default="tempo-vine",
+                   help="dataset of the synthetic twin when --data is not given (default %(default)s)")
+    p.add_argument("--sensor", default="livox", help="sensor whose scans are embedded (default %(default)s)")
+    p.add_argument("--scans", type=int, default=64, help="scans embedded (default %(default)s)")
     add_output_options(p, "embed")
     p.set_defaults(func=main)
 
 
 def random_scans(n: int, points: int, seed: int = 0) -> list[np.ndarray]:
-    """Scans shaped like a vineyard LiDAR frame: points up to 60 m away, heights -2..3 m."""
+    """Scans shaped like a vineyard LiDAR frame: points up to 60 m away, heights -2..3 m (for the
+    benchmarks that time networks on synthetic inputs of a chosen size)."""
     rng = np.random.default_rng(seed)
     scans = []
     for _ in range(n):
@@ -37,31 +56,100 @@ def random_scans(n: int, points: int, seed: int = 0) -> list[np.ndarray]:
     return scans
 
 
-def _median_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
+def pick_rows(table, sensor: str, n: int, where: str) -> np.ndarray:
+    """`n` table rows of `sensor`'s scans spread evenly over its rows (all when it has fewer)."""
+    if n < 1:
+        raise VinebenchError(f"--scans must be at least 1, not {n}")
+    rows = np.flatnonzero(table["sensor"].to_numpy() == sensor)
+    if len(rows) == 0:
+        sensors = ", ".join(sorted(set(table["sensor"]))) or "none"
+        raise DataError(f"{where} has no scans of sensor {sensor!r}; its sensors: {sensors}")
+    if len(rows) <= n:
+        return rows
+    return rows[np.linspace(0, len(rows) - 1, n).round().astype(np.int64)]
+
+
+def read_scans(store, rows: Sequence[int]) -> list[np.ndarray]:
+    from vinebench.data.clouds import clean_cloud
+
+    ids = store.table["scan_id"].to_numpy()
+    return [clean_cloud(store.cloud(int(r)), f"scan {ids[r]} of {store.root}")[0] for r in rows]
+
+
+def matmul_flops_per_s(repeats: int = 3) -> float:
+    """Float32 operations per second of a MATMUL_SIZE square matmul on torch's CPU threads."""
+    import torch
+
+    a = torch.rand(MATMUL_SIZE, MATMUL_SIZE)
+    out = torch.empty_like(a)
+    torch.mm(a, a, out=out)
+    best = min(_seconds(lambda: torch.mm(a, a, out=out)) for _ in range(repeats))
+    return 2.0 * MATMUL_SIZE**3 / best
+
+
+def network_flops(method, inputs: list) -> float | None:
+    """Floating-point operations of the method's network on `inputs` (None without a torch one)."""
+    if not hasattr(method, "net"):
+        return None
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        method.embed_inputs(inputs)
+    return float(counter.get_total_flops())
+
+
+def _seconds(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def measure(method, store, rows: np.ndarray, flops_per_s: float) -> dict:
+    """One method's timing on the store's scans `rows` (see the module docstring)."""
+    from vinebench.methods.base import Staged
+
+    method.embed(read_scans(store, rows[:2]))  # warm-up: imports, first allocations
+    t0 = time.perf_counter()
+    clouds = read_scans(store, rows)
+    read_s = time.perf_counter() - t0
+    embed_s = _seconds(lambda: method.embed(clouds))
+    bound_s = None
+    if isinstance(method, Staged):
         t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        inputs = [method.network_input(c) for c in clouds]
+        preprocess_s = time.perf_counter() - t0
+        network_s = _seconds(lambda: method.embed_inputs(inputs))
+        flops = network_flops(method, inputs)
+        bound_s = None if flops is None else flops / flops_per_s
+    else:
+        preprocess_s, network_s = 0.0, embed_s
+    n = len(rows)
+    split = {"read": read_s, "preprocess": preprocess_s, "network": network_s,
+             "other": max(0.0, embed_s - preprocess_s - network_s)}
+    return {"scans": n, "points_per_scan": float(np.mean([len(c) for c in clouds])),
+            "scans_per_s": n / (read_s + embed_s), "ms_per_scan": 1000 * (read_s + embed_s) / n,
+            "split": split, "bound_s": bound_s,
+            "network_over_bound": None if not bound_s else network_s / bound_s}
 
 
 def main(args) -> int:
     from vinebench.methods.base import device_of
     from vinebench.methods.learned import build_for_benchmark
+    from vinebench.runner import open_data
+    from vinebench.synth.presets import preset
 
-    scans = random_scans(args.scans, args.points)
-    rows = []
+    store = open_data(args.data, args.dataset, preset(args.preset))
+    where = f"dataset store {store.root}"
+    rows_of = pick_rows(store.table, args.sensor, args.scans, where)
+    flops_per_s = matmul_flops_per_s()
+    out = []
     for spec in [s.strip() for s in args.method.split(",") if s.strip()]:
         method = build_for_benchmark(spec)
-        method.embed(scans[:2])  # warm-up
-        med = _median_s(lambda: method.embed(scans), args.repeats)
-        row = {"method": spec, "points": args.points, "scans": args.scans,
-               "scans_per_s": args.scans / med, "ms_per_scan": 1000 * med / args.scans}
-        step = getattr(method, "network_input", None)
-        row["input_ms_per_scan"] = None if step is None else (
-            1000 * _median_s(lambda: [step(s) for s in scans], args.repeats) / args.scans)
-        row["device"] = device_of(method)
-        rows.append(row)
-    report(args, "embed", rows)
+        row = {"method": spec, **measure(method, store, rows_of, flops_per_s),
+               "device": device_of(method)}
+        out.append(row)
+    flat = [{**{k: v for k, v in r.items() if k != "split"},
+             **{f"{k}_s": v for k, v in r["split"].items()}} for r in out]
+    report(args, "embed", out, {"store": str(store.root), "sensor": args.sensor,
+                                "matmul_gflop_per_s": flops_per_s / 1e9}, table=flat)
     return 0

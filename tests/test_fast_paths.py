@@ -1,0 +1,118 @@
+"""The fast paths of embedding and evaluation give what the plain computations give."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from sklearn.neighbors import KDTree
+
+from vinebench.cli import main
+from vinebench.eval.groundtruth import true_matches
+from vinebench.eval.ranking import rank
+from vinebench.methods.learned import build_for_benchmark
+
+
+def _tree_matches(db, q, radius):
+    origin = db.mean(axis=0)
+    found = KDTree(db - origin).query_radius(q - origin, r=radius)
+    return [np.sort(f).astype(np.int64) for f in found]
+
+
+def test_true_matches_are_the_kd_trees_including_scans_exactly_on_the_radius():
+    rng = np.random.default_rng(3)
+    base = np.array([500_000.0, 4_900_000.0])
+    db = base + rng.uniform(0, 60, (300, 2))
+    q = base + rng.uniform(0, 60, (40, 2))
+    for want, got in zip(_tree_matches(db, q, 5.0), true_matches(db, q, 5.0)):
+        np.testing.assert_array_equal(got, want)
+        assert got.dtype == np.int64
+    # 3-4-5 triangles: a scan 5 m away is a match (inclusive); (3, 4.01) is 5.006 m from the
+    # origin, 4.992 m from (6, 8)
+    db = np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 4.01], [-3.0, -4.0]])
+    got = true_matches(db, np.array([[0.0, 0.0], [6.0, 8.0]]), 5.0)
+    assert [g.tolist() for g in got] == [[0, 1, 3], [1, 2]]
+    assert true_matches(db, np.zeros((0, 2)), 5.0) == []
+    assert [g.tolist() for g in true_matches(np.zeros((0, 2)), np.zeros((2, 2)), 1.0)] == [[], []]
+
+
+def _perturbed_norms(net: torch.nn.Module) -> None:
+    """Running statistics and affine terms far from the identity, so that folding them matters."""
+    gen = torch.Generator().manual_seed(7)
+    for m in net.modules():
+        if isinstance(m, (torch.nn.BatchNorm1d, torch.nn.BatchNorm2d)):
+            c = m.num_features
+            m.running_mean.copy_(torch.randn(c, generator=gen) * 0.3)
+            m.running_var.copy_(torch.rand(c, generator=gen) + 0.5)
+            m.weight.data.copy_(torch.randn(c, generator=gen))  # some negative: max becomes min
+            m.bias.data.copy_(torch.randn(c, generator=gen) * 0.1)
+
+
+@pytest.mark.parametrize("name", ["pointnetvlad", "lpdnet"])
+def test_inference_folds_the_norms_into_the_products_without_changing_descriptors(name):
+    m = build_for_benchmark(name, device="cpu", points=512)
+    _perturbed_norms(m.net)
+    m.net.eval()
+    gen = torch.Generator().manual_seed(1)
+    x = torch.rand(6, 512, 3 if name == "pointnetvlad" else 13, generator=gen) * 2 - 1
+    with torch.inference_mode():
+        fast = m.net(x)
+    with torch.enable_grad():  # gradients on: the plain layers
+        plain = m.net(x).detach()
+    torch.testing.assert_close(fast, plain, rtol=0, atol=2e-6)
+    assert not torch.equal(plain, m.net.train()(x).detach())  # the norms do act here
+
+
+def test_tiny_twin_rankings_are_the_plain_layers_rankings(tiny_twins_cache, monkeypatch):
+    from vinebench.bench.embed import pick_rows, read_scans
+    from vinebench.synth import default_store
+
+    monkeypatch.setenv("VINEBENCH_CACHE", str(tiny_twins_cache))
+    store = default_store("tempo-vine", "tiny", 0)
+    clouds = read_scans(store, pick_rows(store.table, "livox", 10, "the tiny twin"))
+    for name in ("pointnetvlad", "lpdnet"):
+        m = build_for_benchmark(name, device="cpu")
+        _perturbed_norms(m.net)
+        fast = m.embed(clouds)
+        inputs = m.batch(clouds)
+        with torch.enable_grad():
+            plain = m.net.eval()(inputs).detach().numpy()
+        np.testing.assert_allclose(fast, plain, rtol=0, atol=2e-6)
+        np.testing.assert_array_equal(rank(fast, fast, "euclidean", 10),
+                                      rank(plain, plain, "euclidean", 10))
+
+
+def test_fpfh_input_step_then_descriptor_is_its_embedding(zone_store):
+    from vinebench.bench.embed import pick_rows, read_scans
+    from vinebench.data.store import DatasetStore
+    from vinebench.methods.fpfh import ENTRY
+
+    store = DatasetStore.open(zone_store)
+    clouds = read_scans(store, pick_rows(store.table, "livox", 4, "the store"))
+    m = ENTRY.build()
+    inputs = [m.network_input(c) for c in clouds]
+    np.testing.assert_array_equal(m.embed_inputs(inputs), m.embed(clouds))
+    assert m.network_input(clouds[0][:5]) is None
+
+
+def test_bench_evaluate_times_the_whole_evaluation_against_the_searches(tmp_path, zone_store):
+    out = tmp_path / "evaluate.json"
+    assert main(["bench", "evaluate", "--protocol", "tempo_livox_zones", "--data", str(zone_store),
+                 "--dim", "16", "--nested", "8,16", "--output", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["pairs"] > 0 and row["sizes"] == 2
+    assert 0 < row["search_s"] < row["evaluate_s"] and row["ratio"] > 1
+
+
+def test_bench_evaluate_refuses_sizes_that_do_not_rise_to_the_dimension(zone_store, capsys):
+    assert main(["bench", "evaluate", "--protocol", "tempo_livox_zones", "--data", str(zone_store),
+                 "--dim", "16", "--nested", "8,12"]) != 0
+    assert "must rise to --dim 16" in capsys.readouterr().err
+
+
+def test_bench_embed_refuses_a_sensor_the_store_lacks(zone_store, capsys):
+    assert main(["bench", "embed", "--method", "random", "--data", str(zone_store),
+                 "--sensor", "velodyne"]) != 0
+    assert "no scans of sensor 'velodyne'" in capsys.readouterr().err
