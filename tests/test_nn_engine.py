@@ -264,3 +264,21 @@ def test_broad_phase_on_sparse_clouds_finds_every_pair(monkeypatch):
             got = {(j, order[i], order[o]) for j, s, e in km.segments
                    for i, o in zip(km.in_index[s:e].tolist(), km.out_index[s:e].tolist())}
             assert got == want and len(want) > 0
+
+
+@pytest.mark.parametrize("k,stride", [(3, 1), (2, 2), (3, 2)])
+def test_cpu_scatter_gives_index_adds_sums_bit_for_bit(k, stride):
+    from vinebench.nn.functional import sparse_conv
+
+    coords = random_voxels(2, 0.4, seed=5 + k)
+    x = SparseTensor.from_coordinates(coords, torch.randn(len(coords), 16))
+    kmap = x.manager.kernel_map(1, stride, k)
+    assert kmap.pairs > kmap.n_out
+    weight = torch.randn(kmap.kernel_volume, 16, 24)
+    want = x.features.new_zeros((kmap.n_out, 24))
+    if kmap.identity is not None:
+        want = x.features.mm(weight[kmap.identity])
+    for off, s, e in kmap.segments:  # the plain sum: pairs in offset order, one at a time
+        want.index_add_(0, kmap.out_index[s:e],
+                        x.features.index_select(0, kmap.in_index[s:e]).mm(weight[off]))
+    assert torch.equal(sparse_conv(x.features, weight, kmap), want)

@@ -8,6 +8,10 @@ transpose writes each output row exactly once (index_copy_, no accumulation).
 
 Sums over offsets are accumulated in a fixed order, so results are deterministic on CPU; on CUDA,
 index_add_ accumulates with atomics and the last bits may differ between runs.
+
+On CPU a scatter-add of one offset's products (distinct rows: an offset links an output voxel to
+at most one input) is `index_put_(accumulate=True)`, which gives the values index_add_ gives
+without dispatching one addition per row; with repeated rows its threads would add in any order.
 """
 
 from __future__ import annotations
@@ -15,6 +19,13 @@ from __future__ import annotations
 import torch
 
 from vinebench.nn.coords import KernelMap
+
+
+def _add_distinct(out: torch.Tensor, index: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+    """out[index[i]] += rows[i] in place for distinct `index` values; returns `out`."""
+    if out.device.type == "cpu":
+        return out.index_put_((index,), rows, accumulate=True)
+    return out.index_add_(0, index, rows)
 
 
 def _segment_products(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
@@ -31,7 +42,10 @@ def _forward(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Te
         y = _segment_products(x, weight, kmap)
         if kmap.transposed_:  # every output row receives exactly one product
             return y.new_empty((kmap.n_out, y.shape[1])).index_copy_(0, kmap.out_index, y)
-        return y.new_zeros((kmap.n_out, y.shape[1])).index_add_(0, kmap.out_index, y)
+        out = y.new_zeros((kmap.n_out, y.shape[1]))
+        for _, s, e in kmap.segments:
+            _add_distinct(out, kmap.out_index[s:e], y[s:e])
+        return out
     return _gather_mm_scatter(x, weight, kmap, kmap.in_index, kmap.out_index, kmap.n_out)
 
 
@@ -44,7 +58,7 @@ def _gather_mm_scatter(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap,
     else:
         out = x.new_zeros((rows, weight.shape[2]))
     for k, s, e in kmap.segments:
-        out.index_add_(0, scatter[s:e], x.index_select(0, gather[s:e]).mm(weight[k]))
+        _add_distinct(out, scatter[s:e], x.index_select(0, gather[s:e]).mm(weight[k]))
     return out
 
 
