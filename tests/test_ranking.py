@@ -75,3 +75,24 @@ def test_rank_is_exact_for_descriptors_with_a_large_common_component(similarity)
     q = (10.0 + 0.05 * rng.standard_normal((300, 256))).astype(np.float32)
     expect = float64_ranking(db, q, similarity, 25)
     assert (rank(db, q, similarity, 25) == expect).all()
+
+
+def test_rank_scores_on_one_blas_thread_whatever_the_process_uses(monkeypatch):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    seen = []
+    plain = ranking._scores
+
+    def scores(*args):
+        seen.append({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        return plain(*args)
+
+    monkeypatch.setattr(ranking, "_scores", scores)
+    rng = np.random.default_rng(0)
+    db, q = rng.standard_normal((300, 16)), rng.standard_normal((40, 16))
+    with threadpool_limits(2, user_api="blas"):
+        got = rank(db, q, "euclidean", 5)
+        after = {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+    assert seen == [{1}] and after == {2}  # one thread inside, the caller's setting restored
+    d = ((q[:, None, :] - db[None, :, :]) ** 2).sum(axis=2)
+    np.testing.assert_array_equal(got, np.argsort(d, axis=1, kind="stable")[:, :5])

@@ -1,11 +1,15 @@
 """Exact nearest-neighbour ranking of queries against a database, in bounded memory.
 
-Ties are broken by database index, so a ranking is a pure function of the descriptors.
+Ties are broken by database index, so a ranking is a pure function of the descriptors. The
+score products run on one BLAS thread: an evaluation is thousands of small products, where a
+second thread costs far more than it gives (and more still on a busy machine), and the scores'
+last bits then do not depend on how many cores the machine has.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import cache
 
 import numpy as np
 
@@ -25,6 +29,13 @@ def _unit_rows(x: np.ndarray) -> np.ndarray:
 
 def _centred(x: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(x, dtype=np.float64) - origin, dtype=np.float32)
+
+
+@cache
+def _blas():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
 
 
 def _scores(db: np.ndarray, q: np.ndarray, db_bias: np.ndarray) -> np.ndarray:
@@ -89,9 +100,10 @@ def rank(database: np.ndarray, queries: np.ndarray, similarity: str, k: int,
     bias = (np.einsum("ij,ij->i", db, db, dtype=np.float64) + zero).astype(np.float32)
     rows = max(1, _CHUNK_BYTES // (4 * len(db)))
     out = np.empty((len(q), k), dtype=np.int64)
-    for start in range(0, len(q), rows):
-        chunk = _centred(prepare_rows(q[start:start + rows]), origin)
-        out[start:start + len(chunk)] = top_k(_scores(db, chunk, bias), k)
-        if progress is not None:
-            progress(len(chunk))
+    with _blas().limit(limits=1, user_api="blas"):
+        for start in range(0, len(q), rows):
+            chunk = _centred(prepare_rows(q[start:start + rows]), origin)
+            out[start:start + len(chunk)] = top_k(_scores(db, chunk, bias), k)
+            if progress is not None:
+                progress(len(chunk))
     return out
