@@ -116,3 +116,20 @@ def test_bench_embed_refuses_a_sensor_the_store_lacks(zone_store, capsys):
     assert main(["bench", "embed", "--method", "random", "--data", str(zone_store),
                  "--sensor", "velodyne"]) != 0
     assert "no scans of sensor 'velodyne'" in capsys.readouterr().err
+
+
+def test_pair_metrics_first_hits_are_the_plain_loops_for_unsorted_lists_and_empty_queries():
+    from vinebench.eval.metrics import MISS, pair_metrics
+
+    rng = np.random.default_rng(4)
+    n_db, k = 60, 25
+    ranked = np.stack([rng.permutation(n_db)[:k] for _ in range(30)])
+    matches = [list(rng.permutation(n_db)[:rng.integers(0, 4)]) for _ in range(30)]  # unsorted
+    want = []
+    for r, m in zip(ranked, matches):
+        if m:
+            hit = [j for j, d in enumerate(r) if d in m]
+            want.append(hit[0] if hit else MISS)
+    got = pair_metrics("p", ranked, matches, n_db)
+    assert got.first_hit == want and got.queries_skipped == sum(not m for m in matches)
+    assert MISS in want and any(w >= 0 for w in want)

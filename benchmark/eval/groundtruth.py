@@ -33,7 +33,9 @@ def true_matches(db_xy: np.ndarray, query_xy: np.ndarray, radius: float) -> list
     dx = q_c[:, None, 0] - db_c[None, :, 0]
     dy = q_c[:, None, 1] - db_c[None, :, 1]
     query, index = np.nonzero(dx * dx + dy * dy <= radius * radius)
-    return np.split(index.astype(np.int64), np.searchsorted(query, np.arange(1, len(query_xy))))
+    index = index.astype(np.int64)
+    bounds = np.searchsorted(query, np.arange(len(query_xy) + 1)).tolist()
+    return [index[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def leakage(table: pd.DataFrame, split: Split) -> float | None:

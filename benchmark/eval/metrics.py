@@ -62,15 +62,19 @@ def pair_metrics(label: str, ranked: np.ndarray, matches: Sequence[np.ndarray],
     """
     if len(ranked) != len(matches):
         raise ValueError(f"{len(ranked)} rankings for {len(matches)} queries")
-    has_match = np.array([len(m) > 0 for m in matches], dtype=bool)
-    skipped = len(matches) - int(has_match.sum())
-    if not has_match.any():
+    lengths = np.fromiter((len(m) for m in matches), np.int64, len(matches))
+    rows = np.flatnonzero(lengths)
+    skipped = len(matches) - len(rows)
+    if len(rows) == 0:
         return from_first_hit(label, np.empty(0, np.int64), n_database, skipped)
-    # One membership test for all queries: (query, database index) pairs packed into one key.
-    rows = np.flatnonzero(has_match)
+    # One sorted search for all queries: (query, database index) pairs packed into one key.
     width = int(max(n_database, ranked.max(initial=-1) + 1))
-    true_keys = np.concatenate([i * width + np.asarray(matches[i], np.int64) for i in rows])
-    hits = np.isin(rows[:, None] * width + ranked[rows], true_keys)
+    true_keys = np.repeat(np.arange(len(matches), dtype=np.int64) * width, lengths)
+    true_keys += np.concatenate(list(matches)).astype(np.int64, copy=False)
+    true_keys.sort()  # already sorted when each query's matches are
+    keys = rows[:, None] * width + ranked[rows]
+    at = np.minimum(np.searchsorted(true_keys, keys), len(true_keys) - 1)
+    hits = true_keys[at] == keys
     first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), MISS)
     return from_first_hit(label, first_hit, n_database, skipped)
 
