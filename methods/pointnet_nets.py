@@ -260,7 +260,7 @@ def gather_neighbours(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
 def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d,
               norm: nn.Module | None = None) -> torch.Tensor:
     """A 1x1 convolution (2C -> C') of the edge features [f_i, f_j - f_i] of (B, N, C) features
-    at (B, N, k) neighbour indices, then `norm` and ReLU -> (B, N, k, C').
+    at (B, N, k) neighbour indices -> (B, N, k, C'); given `norm`, then the norm and ReLU.
 
     With W = [W_c, W_d], an edge gives (W_c - W_d) f_i + W_d f_j + b: both terms are computed per
     point and the second gathered, which spares the convolution over N x k edges.
@@ -274,7 +274,7 @@ def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d,
     y = gather_neighbours(F.linear(x, w[:, c:]), near).add_(own.unsqueeze(2))
     if fold:
         return y.relu_()
-    return F.relu(channel_norm(norm, y) if norm is not None else y)
+    return y if norm is None else F.relu(channel_norm(norm, y))
 
 
 class LPDFeatures(nn.Module):
