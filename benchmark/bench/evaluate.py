@@ -3,9 +3,9 @@
 Each table row of the protocol gets a seeded random descriptor of `--dim` dimensions (the time
 does not depend on their values). The row gives
 - search_s: the exact top-k searches of every (database, query set) pair alone (`rank`),
-- evaluate_s: the whole evaluation as `vinebench run` does it (ground truth, searches, every
-  metric, the splits' leakage) plus the 95 % bootstrap intervals of the report, at each
-  Matryoshka size when `--nested` lists them,
+- evaluate_s: the whole evaluation as `vinebench run` does it (the scans' row labels, ground
+  truth, searches, every metric with the vineyard-aware scores, the splits' leakage) plus the
+  95 % bootstrap intervals of the report, at each Matryoshka size when `--nested` lists them,
 - ratio = evaluate_s / search_s.
 """
 
@@ -32,11 +32,12 @@ def register(sub) -> None:
     p.set_defaults(func=main)
 
 
-def measure(table, splits, dim: int, nested: tuple[int, ...], similarity: str) -> dict:
+def measure(store, table, splits, dim: int, nested: tuple[int, ...], similarity: str) -> dict:
     from vinebench.eval.evaluate import Descriptors, evaluate, needed_rows
     from vinebench.eval.metrics import needed_k
     from vinebench.eval.ranking import rank
     from vinebench.report.aggregate import estimate
+    from vinebench.runner import query_context
 
     rows = needed_rows(splits)
     vectors = np.random.default_rng(0).standard_normal((len(rows), dim), dtype=np.float32)
@@ -56,7 +57,8 @@ def measure(table, splits, dim: int, nested: tuple[int, ...], similarity: str) -
             queries += len(pair.queries)
     search_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    evaluation = evaluate(table, splits, descriptors, ranker, dim, nested, quiet=True)
+    evaluation = evaluate(table, splits, descriptors, ranker, dim, nested, quiet=True,
+                          context=query_context(store, table), similarity=similarity)
     record = {"schema_version": 2, "splits": evaluation.splits}
     estimate(record, ci=True)
     for d in nested[:-1]:
@@ -80,6 +82,7 @@ def main(args) -> int:
     store = open_data(args.data, proto.dataset, preset(args.preset), verify=False)
     table = proto.select(store.table)
     splits = proto.splits(table)
-    row = {"protocol": args.protocol, **measure(table, splits, args.dim, nested, args.similarity)}
+    row = {"protocol": args.protocol, **measure(store, table, splits, args.dim, nested,
+                                                     args.similarity)}
     report(args, "evaluate", [row], {"store": str(store.root)})
     return 0
