@@ -62,21 +62,30 @@ def pair_metrics(label: str, ranked: np.ndarray, matches: Sequence[np.ndarray],
     """
     if len(ranked) != len(matches):
         raise ValueError(f"{len(ranked)} rankings for {len(matches)} queries")
-    lengths = np.fromiter((len(m) for m in matches), np.int64, len(matches))
-    rows = np.flatnonzero(lengths)
+    rows = np.flatnonzero([len(m) > 0 for m in matches])
     skipped = len(matches) - len(rows)
     if len(rows) == 0:
         return from_first_hit(label, np.empty(0, np.int64), n_database, skipped)
-    # One sorted search for all queries: (query, database index) pairs packed into one key.
-    width = int(max(n_database, ranked.max(initial=-1) + 1))
-    true_keys = np.repeat(np.arange(len(matches), dtype=np.int64) * width, lengths)
-    true_keys += np.concatenate(list(matches)).astype(np.int64, copy=False)
-    true_keys.sort()  # already sorted when each query's matches are
-    keys = rows[:, None] * width + ranked[rows]
-    at = np.minimum(np.searchsorted(true_keys, keys), len(true_keys) - 1)
-    hits = true_keys[at] == keys
+    hits = ranked_matches(ranked, matches, n_database)[rows]
     first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), MISS)
     return from_first_hit(label, first_hit, n_database, skipped)
+
+
+def ranked_matches(ranked: np.ndarray, matches: Sequence[np.ndarray], n_database: int) -> np.ndarray:
+    """(queries, k) booleans: whether each ranked database index is among its query's true matches.
+
+    One sorted search for all queries: each (query, database index) pair packed into one key.
+    """
+    ranked = np.asarray(ranked, np.int64)
+    lengths = np.fromiter((len(m) for m in matches), np.int64, len(matches))
+    if lengths.sum() == 0:
+        return np.zeros(ranked.shape, bool)
+    flat = np.concatenate([np.asarray(m, np.int64) for m in matches if len(m)])
+    width = int(max(n_database, ranked.max(initial=-1) + 1, flat.max() + 1))
+    keys = np.repeat(np.arange(len(matches), dtype=np.int64) * width, lengths) + flat
+    keys.sort()  # already sorted when each query's matches are
+    probe = np.arange(len(ranked), dtype=np.int64)[:, None] * width + ranked
+    return keys[np.minimum(np.searchsorted(keys, probe), len(keys) - 1)] == probe
 
 
 def from_first_hit(label: str, first_hit: np.ndarray | Sequence[int], n_database: int,

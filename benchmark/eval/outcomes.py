@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from vinebench.data.rows import HEADLAND, IN_ROW, UNKNOWN, RowLabels
-from vinebench.eval.metrics import MAX_N, MISS, one_percent
+from vinebench.eval.metrics import MAX_N, MISS, one_percent, ranked_matches
 
 CLASSES = ("correct", "adjacent_row", "same_row_far", "far")
 CORRECT, ADJACENT_ROW, SAME_ROW_FAR, FAR = range(4)
@@ -116,10 +116,7 @@ def _row_first_hit(ranked: np.ndarray, matches: Sequence[np.ndarray], db_row: np
     queries: the first true match), MISS when none was retrieved."""
     if len(ranked) == 0:
         return np.zeros(0, np.int64)
-    width = int(max(ranked.max(initial=-1) + 1, max((m.max() + 1 for m in matches if len(m)),
-                                                     default=0)))
-    keys = np.concatenate([i * width + np.asarray(m, np.int64) for i, m in enumerate(matches)])
-    hits = np.isin(np.arange(len(ranked))[:, None] * width + ranked, keys)
+    hits = ranked_matches(ranked, matches, 0)
     hits &= np.where(q_in_row[:, None], db_row[ranked] == q_row[:, None], True)
     return np.where(hits.any(axis=1), hits.argmax(axis=1), MISS).astype(np.int64)
 
