@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -42,7 +42,11 @@ class PairMetrics:
     first_hit: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        for key in ("recall_at", "first_hit"):
+            if out[key] is not None:
+                out[key] = list(out[key])
+        return out
 
 
 MISS = -1  # first_hit of a query whose true matches were all ranked past the retrieved k
@@ -58,17 +62,30 @@ def pair_metrics(label: str, ranked: np.ndarray, matches: Sequence[np.ndarray],
     """
     if len(ranked) != len(matches):
         raise ValueError(f"{len(ranked)} rankings for {len(matches)} queries")
-    has_match = np.array([len(m) > 0 for m in matches], dtype=bool)
-    skipped = len(matches) - int(has_match.sum())
-    if not has_match.any():
+    rows = np.flatnonzero([len(m) > 0 for m in matches])
+    skipped = len(matches) - len(rows)
+    if len(rows) == 0:
         return from_first_hit(label, np.empty(0, np.int64), n_database, skipped)
-    # One membership test for all queries: (query, database index) pairs packed into one key.
-    rows = np.flatnonzero(has_match)
-    width = int(max(n_database, ranked.max(initial=-1) + 1))
-    true_keys = np.concatenate([i * width + np.asarray(matches[i], np.int64) for i in rows])
-    hits = np.isin(rows[:, None] * width + ranked[rows], true_keys)
+    hits = ranked_matches(ranked, matches, n_database)[rows]
     first_hit = np.where(hits.any(axis=1), hits.argmax(axis=1), MISS)
     return from_first_hit(label, first_hit, n_database, skipped)
+
+
+def ranked_matches(ranked: np.ndarray, matches: Sequence[np.ndarray], n_database: int) -> np.ndarray:
+    """(queries, k) booleans: whether each ranked database index is among its query's true matches.
+
+    One sorted search for all queries: each (query, database index) pair packed into one key.
+    """
+    ranked = np.asarray(ranked, np.int64)
+    lengths = np.fromiter((len(m) for m in matches), np.int64, len(matches))
+    if lengths.sum() == 0:
+        return np.zeros(ranked.shape, bool)
+    flat = np.concatenate([np.asarray(m, np.int64) for m in matches if len(m)])
+    width = int(max(n_database, ranked.max(initial=-1) + 1, flat.max() + 1))
+    keys = np.repeat(np.arange(len(matches), dtype=np.int64) * width, lengths) + flat
+    keys.sort()  # already sorted when each query's matches are
+    probe = np.arange(len(ranked), dtype=np.int64)[:, None] * width + ranked
+    return keys[np.minimum(np.searchsorted(keys, probe), len(keys) - 1)] == probe
 
 
 def from_first_hit(label: str, first_hit: np.ndarray | Sequence[int], n_database: int,
@@ -87,8 +104,8 @@ def from_first_hit(label: str, first_hit: np.ndarray | Sequence[int], n_database
     r1pct = float((ranks < one_percent(n_database)).mean() * 100.0)
     within = ranks < MAX_N
     rr = np.where(within, 1.0 / (np.where(within, ranks, 0) + 1.0), 0.0)
-    return PairMetrics(label, n_database, evaluated, queries_skipped, [float(r) for r in recall],
-                       r1pct, float(rr.mean()), [int(r) for r in first_hit])
+    return PairMetrics(label, n_database, evaluated, queries_skipped, recall.tolist(),
+                       r1pct, float(rr.mean()), first_hit.tolist())
 
 
 @dataclass
