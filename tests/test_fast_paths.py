@@ -97,19 +97,23 @@ def test_fpfh_input_step_then_descriptor_is_its_embedding(zone_store):
     assert m.network_input(clouds[0][:5]) is None
 
 
-def test_bench_evaluate_times_the_whole_evaluation_against_the_searches(tmp_path, zone_store):
-    out = tmp_path / "evaluate.json"
-    assert main(["bench", "evaluate", "--protocol", "tempo_livox_zones", "--data", str(zone_store),
-                 "--dim", "16", "--nested", "8,16", "--output", str(out)]) == 0
+def test_bench_evaluation_times_the_whole_evaluation_against_the_searches(tmp_path, zone_store):
+    out = tmp_path / "evaluation.json"
+    assert main(["bench", "evaluation", "--protocol", "tempo_livox_zones", "--data",
+                 str(zone_store), "--dim", "16", "--nested", "8,16", "--repeats", "2",
+                 "--output", str(out)]) == 0
     (row,) = json.loads(out.read_text())["rows"]
     assert row["pairs"] > 0 and row["sizes"] == 2
     assert row["search_s"] > 0 and row["ratio"] == row["evaluate_s"] / row["search_s"]
+    assert row["vineyard_ratio"] == row["evaluate_s"] / row["recalls_s"]
 
 
-def test_bench_evaluate_refuses_sizes_that_do_not_rise_to_the_dimension(zone_store, capsys):
-    assert main(["bench", "evaluate", "--protocol", "tempo_livox_zones", "--data", str(zone_store),
-                 "--dim", "16", "--nested", "8,12"]) != 0
+def test_bench_evaluation_refuses_sizes_that_do_not_rise_to_the_dimension(zone_store, capsys):
+    assert main(["bench", "evaluation", "--protocol", "tempo_livox_zones", "--data",
+                 str(zone_store), "--dim", "16", "--nested", "8,12"]) != 0
     assert "must rise to --dim 16" in capsys.readouterr().err
+    assert main(["bench", "evaluation", "--data", str(zone_store), "--repeats", "0"]) != 0
+    assert "--repeats 0" in capsys.readouterr().err
 
 
 def test_bench_embed_refuses_a_sensor_the_store_lacks(zone_store, capsys):

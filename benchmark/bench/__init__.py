@@ -4,7 +4,6 @@ MODULES = (
     "vinebench.bench.retrieval",
     "vinebench.bench.evaluation",
     "vinebench.bench.embed",
-    "vinebench.bench.evaluate",
     "vinebench.bench.synth",
     "vinebench.bench.ingest",
     "vinebench.bench.latency",
