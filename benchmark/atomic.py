@@ -84,7 +84,9 @@ def check_new_folder(path: Path | str, what: str) -> Path:
     """Refuse a `path` that is a file or a folder with something in it: a folder that will be
     built whole (`new_folder`) must be absent or empty."""
     path = Path(path)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+    if path.exists() and not path.is_dir():
+        raise FileSystemError(f"{what} {path} is a file, not a folder: pass a new folder")
+    if path.exists() and any(path.iterdir()):
         raise FileSystemError(f"{what} {path} exists and is not empty: pass a new folder")
     return path
 

@@ -20,10 +20,17 @@ EXIT_ERROR = 2
 EXIT_SKIPPED = 3
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments are one line, as every other error is (the usage is in --help)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_ERROR, f"vinebench: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from vinebench.commands import MODULES
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="vinebench", description="The reference benchmark for LiDAR place recognition in vineyards.")
     parser.add_argument("--version", action="version", version=f"vinebench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -13,7 +13,7 @@ import numpy as np
 
 def config_hash(config: Any, length: int = 16) -> str:
     """Hash of a JSON-able value, independent of dict key order."""
-    text = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str)
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str, allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:length]
 
 

@@ -187,7 +187,21 @@ def _load(path: Path, retry: bool) -> dict:
                 raise RecordError(f"{where}: its detail file {_detail_path(path, detail)} is missing: "
                                   "put it back beside the record or rerun with --overwrite always") from None
             return _load(path, retry=False)
-    return validate(record, where)
+    return check_numbers(validate(record, where), path)
+
+
+def check_numbers(record: dict, path: Path) -> dict:
+    """The record if its summary numbers are those its per-query ranks give
+    (vinebench.record_numbers); otherwise a RecordError naming the file and the fix."""
+    from vinebench.record_numbers import mismatches
+
+    wrong = mismatches(record)
+    if wrong:
+        more = f" (and {len(wrong) - 1} more)" if len(wrong) > 1 else ""
+        raise RecordError(f"record {path}: its numbers disagree with its per-query detail "
+                          f"({wrong[0]}{more}): the record was edited or damaged; rerun it with "
+                          "--overwrite always")
+    return record
 
 
 def save(path: Path, record: dict) -> None:
@@ -280,7 +294,7 @@ def _detail_bytes(record: dict) -> bytes:
                                             if not (d == full and r == pair["first_hit"])}
             pairs.append(kept)
         splits.append({"label": split["label"], "pairs": pairs})
-    text = json.dumps({"schema_version": SCHEMA_VERSION, "splits": splits}, separators=(",", ":"))
+    text = json.dumps({"schema_version": SCHEMA_VERSION, "splits": splits}, separators=(",", ":"), allow_nan=False)
     return gzip.compress(text.encode("utf-8"), compresslevel=9, mtime=0)
 
 
@@ -339,12 +353,32 @@ def _with_detail(record: dict, path: Path) -> dict:
 
 
 def same_inputs(record: dict, method: dict, protocol: dict, dataset: dict) -> list[str]:
-    """What differs between a record's inputs and a new run's (empty when nothing)."""
+    """What differs between a record's inputs and a new run's, one phrase each (empty when
+    nothing)."""
     diffs = []
     for section, new, keys in (("method", method, ("config_hash", "weights_hash")),
                                ("protocol", protocol, ("hash",)),
                                ("dataset", dataset, ("fingerprint",))):
         for key in keys:
             if record[section].get(key) != new.get(key):
-                diffs.append(f"{section}.{key}")
+                diffs.append(_difference(record, section, key, new))
     return diffs
+
+
+def _difference(record: dict, section: str, key: str, new: dict) -> str:
+    old = record[section]
+    if section == "method" and key == "config_hash":
+        before, after = old.get("config") or {}, new.get("config") or {}
+        changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
+        if "descriptors" in changed or "sha256" in changed:
+            return (f"another --descriptors file: the record's is {before.get('descriptors')} "
+                    f"(sha256 {str(before.get('sha256'))[:12]}), this run's {after.get('descriptors')} "
+                    f"(sha256 {str(after.get('sha256'))[:12]})")
+        return "another method config" + (f" ({', '.join(changed)} differ)" if changed else "")
+    if section == "dataset":
+        return (f"another --data store: the record's is {old.get('store')} (fingerprint "
+                f"{old.get('fingerprint')}), this run's {new.get('store')} (fingerprint "
+                f"{new.get('fingerprint')})")
+    if section == "protocol":
+        return f"another protocol definition (hash {old.get('hash')}, this run's {new.get('hash')})"
+    return f"other weights (weights_hash {old.get('weights_hash')}, this run's {new.get('weights_hash')})"

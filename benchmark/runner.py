@@ -17,12 +17,14 @@ from vinebench.cache import DescriptorCache
 from vinebench.checkpoints import check_checkpoint_file
 from vinebench.data.clouds import clean_cloud
 from vinebench.data.store import DatasetStore
+from vinebench.data.verified import check_unchanged
 from vinebench.errors import RecordError, VinebenchError
 from vinebench.eval.evaluate import Descriptors, Evaluation, Ranker, evaluate, needed_rows
 from vinebench.eval.ranking import rank
 from vinebench.hashing import code_hash, config_hash
 from vinebench.methods.base import (SIMILARITIES, DescriptorsByScan, Learned, Method, MethodEntry,
                                     Reranking, Trainable, device_of)
+from vinebench.options import SEED_MAX
 from vinebench.paths import writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.protocols.base import Protocol
@@ -99,12 +101,13 @@ def run(opts: RunOptions) -> RunOutcome:
 def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOutcome:
     """The run of a resolved cell, while this process holds the lock of its record."""
     existing = _existing(path, opts.overwrite)
-    if existing is not None and opts.overwrite == "never":
-        return RunOutcome(path, existing, reused=True)
     method = build(cell, opts)
     plan = training_plan(cell, method, opts)
     store = open_data(opts.data, cell.protocol.dataset, opts.preset, opts.verify)
     _check_dataset(cell.protocol, store)
+    if existing is not None and opts.overwrite == "never":
+        _check_kept(path, existing, record_inputs(cell, method, store), plan)
+        return RunOutcome(path, existing, reused=True)
     table = cell.protocol.select(store.table)
     splits = cell.protocol.splits(table)
     t0 = time.perf_counter()
@@ -189,6 +192,9 @@ def resolve(opts: RunOptions) -> Cell:
     """The method entry, its full config and the protocol a run names (unknown names refused)."""
     if opts.overwrite not in OVERWRITE_MODES:
         raise VinebenchError(f"--overwrite {opts.overwrite!r}: use one of {', '.join(OVERWRITE_MODES)}")
+    for value in (opts.seed, opts.train_seed):
+        if value is not None and not 0 <= value <= SEED_MAX:
+            raise VinebenchError(f"--seed {value}: give a seed from 0 to {SEED_MAX}")
     name, variant = parse_method_spec(opts.method)
     entry = method_entry(name)
     protocol = get_protocol(opts.protocol)
@@ -298,8 +304,25 @@ def record_inputs(cell: Cell, method: Method, store: DatasetStore,
 def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
     diffs = results.same_inputs(existing, inputs.method, inputs.protocol, inputs.dataset)
     if diffs:
-        raise RecordError(f"record {path} was made from other inputs ({', '.join(diffs)} differ): "
+        raise RecordError(f"record {path} was made from other inputs ({'; '.join(diffs)}): "
                           "rerun with --overwrite always to replace it, or pick another --out")
+
+
+def _check_kept(path: Path, existing: dict, inputs: Inputs, plan: TrainingPlan | None) -> None:
+    """Refuse to serve the record that --overwrite never keeps as this run's when it was made
+    from other inputs. A model still to be trained is compared by its training plan, since its
+    weights are not known before it is trained."""
+    method = inputs.method
+    if plan is not None:
+        method = {**method, "weights_hash": existing["method"].get("weights_hash")}
+    diffs = results.same_inputs(existing, method, inputs.protocol, inputs.dataset)
+    if plan is not None and (existing.get("training") or {}).get("plan_hash") != plan.hash():
+        diffs.append("the training plan differs")
+    if diffs:
+        raise RecordError(f"record {path} was made from other inputs than this run's "
+                          f"({'; '.join(diffs)}); --overwrite never keeps it as it is, so this run "
+                          "has no numbers: rerun with --overwrite always to replace it, or pick "
+                          "another --out")
 
 
 def embed_splits(method: Method, store: DatasetStore, table, splits, trained: Trained | None,
@@ -315,6 +338,8 @@ def embed_splits(method: Method, store: DatasetStore, table, splits, trained: Tr
               [(m.splits, m.model.weights) for m in trained.models])
     per_split: list[Descriptors | None] = [None] * len(splits)
     embedded = dropped = from_cache = 0
+    if opts.cache and store.verify:  # cached descriptors skip the checksums of reading a scan
+        check_unchanged(store)
     cache = DescriptorCache() if opts.cache else None
     try:
         for members, weights in groups:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from vinebench.errors import VinebenchError
 
 Cell = tuple[str, str]  # (method spec, protocol name)
+MAX_SHARDS = 10_000
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,10 @@ class Shard:
 
 def parse_shard(text: str) -> Shard:
     """`K/N` as a Shard; anything else is a one-line error."""
-    match = re.fullmatch(r"\s*(\d+)\s*/\s*(\d+)\s*", str(text))
+    match = re.fullmatch(r"\s*(\d{1,12})\s*/\s*(\d{1,12})\s*", str(text))
+    if match is not None and int(match[2]) > MAX_SHARDS:
+        raise VinebenchError(f"--shard {text!r}: N is at most {MAX_SHARDS}, more slices than any "
+                             f"suite has cells: give K/N with N <= {MAX_SHARDS}")
     if match is None or not 1 <= int(match[1]) <= int(match[2]):
         raise VinebenchError(f"--shard {text!r}: give K/N with 1 <= K <= N, for example 1/4 "
                              "(a SLURM array: --shard $((SLURM_ARRAY_TASK_ID + 1))/$SLURM_ARRAY_TASK_COUNT)")

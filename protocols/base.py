@@ -89,7 +89,7 @@ class Protocol(ABC):
 
     def config(self) -> dict:
         """Everything that decides the splits, as JSON-able data."""
-        return json.loads(json.dumps({k: v for k, v in asdict(self).items() if k != "description"}))
+        return json.loads(json.dumps({k: v for k, v in asdict(self).items() if k != "description"}, allow_nan=False))
 
     def hash(self) -> str:
         return config_hash({"class": type(self).__name__, **self.config()})

@@ -92,7 +92,7 @@ def test_a_record_is_reused_only_for_the_very_same_file(exported, tmp_path):
     first = run(opts)
     assert run(opts).reused
     write(path, "npy", ids, desc[::-1].copy())
-    with pytest.raises(RecordError, match="other inputs .*method.config_hash"):
+    with pytest.raises(RecordError, match="other inputs .*another --descriptors file"):
         run(opts)
     again = run(RunOptions(**{**vars(opts), "overwrite": "always"}))
     assert again.record["method"]["descriptors"]["sha256"] != first.record["method"]["descriptors"]["sha256"]
@@ -179,7 +179,7 @@ def test_bad_layouts_are_refused_naming_the_first_offender(tmp_path):
         "hold scan a twice")
     bad("inf.h5", lambda p: write(p, "h5", ["a", "b", "c"], np.array([[0.0], [1.0], [np.inf]])),
         "scan c holds NaN or infinite")
-    bad("huge.npy", lambda p: np.save(p, np.array([[1.0], [1e300]])), "row 1 holds NaN or infinite")
+    bad("inf.npy", lambda p: np.save(p, np.array([[1.0], [-np.inf]])), "row 1 holds NaN or infinite")
     bad("text.npz", lambda p: np.savez(p, ids=np.array(["a"]), descriptors=np.array([["x"]])),
         "'descriptors' holds <U1 values, not numbers")
     bad("objects.npz", lambda p: np.savez(p, ids=np.array(["a"], dtype=object), descriptors=np.ones((1, 2))),

@@ -131,10 +131,12 @@ def test_a_record_from_other_inputs_is_not_silently_reused(zone_store, tmp_path)
     rec = json.loads(path.read_text())
     rec["dataset"]["fingerprint"] = "0" * 32
     path.write_text(json.dumps(rec))
-    with pytest.raises(RecordError, match="other inputs .*dataset.fingerprint"):
+    with pytest.raises(RecordError, match="other inputs .*another --data store"):
         run(changed)
-    kept = run(RunOptions(**{**vars(changed), "overwrite": "never"}))
-    assert kept.reused and kept.record["dataset"]["fingerprint"] == "0" * 32
+    edited = path.read_bytes()
+    with pytest.raises(RecordError, match="other inputs .*another --data store.*--overwrite never keeps"):
+        run(RunOptions(**{**vars(changed), "overwrite": "never"}))
+    assert path.read_bytes() == edited
     redone = run(RunOptions(**{**vars(changed), "overwrite": "always"}))
     assert not redone.reused and redone.record["dataset"]["fingerprint"] != "0" * 32
 

@@ -30,7 +30,7 @@ def report(args: argparse.Namespace, name: str, rows: list[dict], extra: dict | 
     """Write {benchmark, date, machine, rows, ...} to --output and print it as a table or JSON."""
     doc = {"benchmark": name, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "machine": machine(), **(extra or {}), "rows": rows}
-    text = json.dumps(doc, indent=2) + "\n"
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
     atomic_write_text(args.output, text)
     if args.json:
         print(text, end="")

@@ -103,7 +103,7 @@ def child(argv: list[str] | None = None) -> None:
     print(json.dumps({"seconds": seconds, "scans_read": src.scans_read,
                       "scans_kept": src.scans_kept, "points_kept": src.points_kept,
                       "peak_rss_mb": peak_kb / 1024, "read_verified_s": min(read_s[True]),
-                      "read_unverified_s": min(read_s[False])}))
+                      "read_unverified_s": min(read_s[False])}, allow_nan=False))
 
 
 def _ingest_in_child(bag: Path, store: Path, step: float | None) -> dict:

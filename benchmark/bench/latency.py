@@ -28,6 +28,7 @@ import numpy as np
 from vinebench.bench.common import add_output_options, report
 from vinebench.errors import VinebenchError
 from vinebench.methods.base import Learned
+from vinebench.options import seed_int
 
 INPUTS = ("seed", "pipeline")
 ORDERS = ("blocked", "interleaved")
@@ -50,7 +51,7 @@ def register(sub) -> None:
     p.add_argument("--order", choices=ORDERS, default="blocked",
                    help="blocked: all passes of one method, then the next; interleaved: every "
                         "method once per pass (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the clouds")
+    p.add_argument("--seed", type=seed_int, default=0, help="random seed of the clouds")
     add_output_options(p, "latency")
     p.set_defaults(func=main)
 

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from vinebench.bench.common import add_output_options, report
+from vinebench.options import seed_int
 
 SCENES = {"velodyne": ("tempo-vine", 5), "livox": ("tempo-vine", 5), "ouster": ("blt", 8)}
 
@@ -27,7 +28,7 @@ def register(sub) -> None:
     p.add_argument("--threads", type=int, default=0,
                    help="Embree threads (default 0: all cores)")
     p.add_argument("--resolution", choices=("full", "low"), default="full")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     add_output_options(p, "synth")
     p.set_defaults(func=main)
 

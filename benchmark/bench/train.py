@@ -124,7 +124,7 @@ def main(args) -> int:
     rows = []
     for spec in specs:
         for batch in parse_batches(args.batch_sizes):
-            job = json.dumps([spec, batch, args.chunk, args.points, args.steps, args.threads])
+            job = json.dumps([spec, batch, args.chunk, args.points, args.steps, args.threads], allow_nan=False)
             done = subprocess.run([sys.executable, "-m", "vinebench.bench.train", job], env=env,
                                   capture_output=True, text=True)
             if done.returncode != 0:
@@ -136,4 +136,4 @@ def main(args) -> int:
 
 
 if __name__ == "__main__":
-    print(json.dumps(measure(*json.loads(sys.argv[1]))))
+    print(json.dumps(measure(*json.loads(sys.argv[1])), allow_nan=False))

@@ -25,6 +25,12 @@ def main(args) -> int:
 
     from vinebench.regression.check import run_check
 
+    from vinebench.errors import VinebenchError
+
+    if not args.results.is_dir():
+        what = "is not a folder" if args.results.exists() else "does not exist"
+        raise VinebenchError(f"--results {args.results} {what}: pass the folder of result records "
+                             "(default: results)")
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see vinebench.commands.train
     res = run_check(args.results, update=args.update, quiet=args.quiet)
     if res.cells and not args.quiet:

@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from vinebench.options import finite_float, seed_int
 
 
 def register(sub) -> None:
@@ -43,7 +44,7 @@ def _add_ingest(commands) -> None:
     p.add_argument("--sensor", required=True, choices=ALL_SENSORS)
     p.add_argument("--out", required=True, type=Path, metavar="STORE",
                    help="the dataset store folder (created if absent)")
-    p.add_argument("--step", type=float, default=None, metavar="M",
+    p.add_argument("--step", type=finite_float, default=None, metavar="M",
                    help="sampling distance in metres (default: 1 for tempo-vine, 0.5 for blt)")
     p.add_argument("--lidar-topic", default=None, metavar="T",
                    help="the lidar topic (default: found by message type)")
@@ -54,7 +55,7 @@ def _add_ingest(commands) -> None:
                         "stopping at the first; the exit code is then 3 when any was skipped")
     p.add_argument("--mapping", type=Path, default=None, metavar="FILE",
                    help="JSON/YAML file of name -> campaign/date/month/run/section/site overrides")
-    p.add_argument("--max-gap", type=float, default=DEFAULT_MAX_GAP, metavar="S",
+    p.add_argument("--max-gap", type=finite_float, default=DEFAULT_MAX_GAP, metavar="S",
                    help="drop scans between two fixes more than S seconds apart "
                         "(default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -105,13 +106,13 @@ def _add_realism(commands) -> None:
                    help="measure the cached synthetic twin of preset P instead of a STORE")
     p.add_argument("--dataset", choices=DATASETS, default=None,
                    help="with --preset: only this dataset's twin (default: both)")
-    p.add_argument("--seed", type=int, default=0, help="with --preset: the twin's seed "
+    p.add_argument("--seed", type=seed_int, default=0, help="with --preset: the twin's seed "
                    "(default: %(default)s)")
     p.add_argument("--every", type=int, default=2, metavar="N",
                    help="measure every N-th selected scan of each run (default: %(default)s)")
     p.add_argument("--max-scans", type=int, default=None, metavar="N",
                    help="at most N scans per month, sensor and section, spread evenly")
-    p.add_argument("--row-bearing", type=float, default=None, metavar="DEG",
+    p.add_argument("--row-bearing", type=finite_float, default=None, metavar="DEG",
                    help="a real store's row axis, degrees clockwise from grid north: only scans "
                         "heading along it are used (default: every scan)")
     p.add_argument("--all-scans", action="store_true",
@@ -149,7 +150,7 @@ def run_ingest(args: argparse.Namespace) -> int:
 
 def _print_report(report, as_json: bool, summary_text) -> None:
     if as_json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps(report.to_dict(), indent=2, allow_nan=False))
     else:
         print(summary_text(report))
     sys.stdout.flush()
@@ -160,7 +161,7 @@ def run_info(args: argparse.Namespace) -> int:
     from vinebench.data.store import DatasetStore
 
     info = store_info(DatasetStore.open(args.store))
-    print(json.dumps(info, indent=2) if args.json else info_text(info))
+    print(json.dumps(info, indent=2, allow_nan=False) if args.json else info_text(info))
     return 0
 
 
@@ -168,7 +169,7 @@ def run_verify(args: argparse.Namespace) -> int:
     from vinebench.data.verify import verification_text, verify_store
 
     result = verify_store(args.store, quiet=args.quiet or args.json)
-    print(json.dumps(result.to_dict(), indent=2) if args.json else verification_text(result))
+    print(json.dumps(result.to_dict(), indent=2, allow_nan=False) if args.json else verification_text(result))
     return 0 if result.ok else 1
 
 
@@ -203,5 +204,5 @@ def run_realism(args: argparse.Namespace) -> int:
             print(realism_text(doc) + "\n")
             sys.stdout.flush()
     if args.json:
-        print(json.dumps({"stores": docs}, indent=2))
+        print(json.dumps({"stores": docs}, indent=2, allow_nan=False))
     return 0

@@ -53,7 +53,7 @@ def run(args) -> int:
 
     rows = method_rows() if args.what == "methods" else protocol_rows()
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(rows, indent=2, allow_nan=False))
         return 0
     table = [{**r, "variants": ", ".join(r["variants"])} if "variants" in r else r for r in rows]
     if args.what == "methods":

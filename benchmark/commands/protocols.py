@@ -30,7 +30,7 @@ def describe_main(args) -> int:
     doc = describe(proto, proto.select(store.table))
     doc["data"] = {"store": str(store.root), "fingerprint": store.fingerprint, "synthetic": store.synthetic}
     if args.json:
-        print(json.dumps(doc, indent=2))
+        print(json.dumps(doc, indent=2, allow_nan=False))
         return 0
     print(f"{proto.name} ({proto.kind}): {proto.description}")
     cfg = doc["config"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from vinebench.options import seed_int
 
 
 def add_data_options(p, many: bool = False) -> None:
@@ -44,7 +45,7 @@ def register(sub) -> None:
     p.add_argument("--protocol", required=True, help="protocol name (see `vinebench list protocols`)")
     add_data_options(p)
     p.add_argument("--out", type=Path, default=Path("runs"), help="results folder (default: %(default)s)")
-    p.add_argument("--seed", type=int, help="seed of the run, and of the training of a learned "
+    p.add_argument("--seed", type=seed_int, help="seed of the run, and of the training of a learned "
                                             "method (default: 0, and the recipe's for training)")
     p.add_argument("--overwrite", choices=OVERWRITE_MODES, default="missing",
                    help="missing: reuse a complete record made from the same inputs (default); "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from vinebench.options import seed_int
 
 
 def register(sub) -> None:
@@ -17,7 +18,7 @@ def register(sub) -> None:
     p.add_argument("name")
     add_data_options(p, many=True)
     p.add_argument("--out", type=Path, default=Path("runs"), help="results folder (default: %(default)s)")
-    p.add_argument("--seed", type=int, help="seed of the runs, and of the trainings (default: 0, "
+    p.add_argument("--seed", type=seed_int, help="seed of the runs, and of the trainings (default: 0, "
                                             "and the recipe's for training)")
     p.add_argument("--overwrite", choices=OVERWRITE_MODES, default="missing")
     add_training_options(p)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from vinebench.options import seed_int
 
 
 def register(sub) -> None:
@@ -26,7 +27,7 @@ def register(sub) -> None:
                    help="auto (paper on CUDA, cpu otherwise), paper, cpu or smoke (default: %(default)s)")
     p.add_argument("--epochs", type=int, help="epochs (the recipe's milestones follow)")
     p.add_argument("--batch-size", type=int, help="elements per batch (an even number >= 4)")
-    p.add_argument("--seed", type=int, help="training seed (default: the recipe's)")
+    p.add_argument("--seed", type=seed_int, help="training seed (default: the recipe's)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="where to train (default: %(default)s)")
     p.add_argument("--out", type=Path, help="model store folder (default: <cache folder>/models)")

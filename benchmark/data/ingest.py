@@ -220,7 +220,8 @@ def _ingest_sources(sources: list, old: DatasetStore | None, out: Path, s: _Sett
     try:
         if not planned:
             raise IngestFailed(_nothing_message(report), report)
-        store = write_store(out, dataset, runs(), synthetic=s.synthetic, source=source_meta)
+        store = write_store(out, dataset, runs(), synthetic=s.synthetic, source=source_meta,
+                            strays=report.strays)
     except DataError as exc:
         if isinstance(exc, IngestFailed):
             raise

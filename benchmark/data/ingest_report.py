@@ -44,6 +44,7 @@ class IngestReport:
     scans_in_store: int = 0
     fingerprint: str = ""
     seconds: float = 0.0
+    strays: list[str] = field(default_factory=list)  # what the store's clean-up left, one phrase each
 
     @property
     def ingested(self) -> list[SourceReport]:
@@ -60,7 +61,7 @@ class IngestReport:
                 "scans_kept": sum(s.scans_kept for s in self.ingested),
                 "skipped": len(self.skipped), "scans_in_store": self.scans_in_store,
                 "fingerprint": self.fingerprint, "seconds": round(self.seconds, 3),
-                "inputs": [s.to_dict() for s in self.sources]}
+                "strays": list(self.strays), "inputs": [s.to_dict() for s in self.sources]}
 
 
 class IngestFailed(DataError):
@@ -101,5 +102,8 @@ def summary_text(report: IngestReport) -> str:
     if report.skipped:
         lines += ["", tabulate([{"skipped": s.input, "why": s.error} for s in report.skipped],
                                headers="keys")]
+    if report.strays:
+        lines += ["", f"note: the store was written; its clean-up left {len(report.strays)} entry(s) "
+                      f"of {report.store} alone: " + "; ".join(report.strays)]
     return "\n".join(lines)
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import re
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -40,6 +41,7 @@ from vinebench.data import scan_codec
 from vinebench.data.scan_codec import FORMATS, ScanFormat
 from vinebench.errors import DataError
 from vinebench.hashing import array_hash
+from vinebench.paths import cache_dir
 
 STORE_SCHEMA = 2              # what every write makes
 READ_SCHEMAS = (1, 2)         # what opens
@@ -96,12 +98,13 @@ class DatasetStore:
     """A read-only view of one version of a store folder (see the module doc)."""
 
     def __init__(self, root: Path, meta: dict, table: pd.DataFrame, arrays: dict[str, np.ndarray],
-                 verify: bool = True):
+                 verify: bool = True, file_stats: dict[str, os.stat_result] | None = None):
         self.root = root
         self.meta = meta
         self.table = table
         self.verify = verify
         self._arrays = arrays
+        self.file_stats = file_stats or {}  # each scan file's os.stat as it was opened
 
     @property
     def dataset(self) -> str:
@@ -128,8 +131,9 @@ class DatasetStore:
         for _ in range(_OPEN_TRIES):
             try:
                 meta, table = read_index(root)
-                return cls(root, meta, table, _open_scan_files(root, table, meta["schema"]),
-                           verify)
+                stats: dict[str, os.stat_result] = {}
+                arrays = _open_scan_files(root, table, meta["schema"], stats)
+                return cls(root, meta, table, arrays, verify, stats)
             except _Gone:
                 continue
         raise DataError(f"dataset store {root} kept changing while it was opened: another "
@@ -149,12 +153,19 @@ class DatasetStore:
             stored = scan_codec.copy(stored)
         step = int(rec["step_mm"]) if self.schema != 1 else 0
         if self.verify and checksum(stored, self.schema, step) != rec["sha"]:
-            fix = (f"delete {self.root} and the synthetic twin is built anew" if self.synthetic
-                   else "re-ingest the runs they hold")
             raise DataError(f"scan {rec['scan_id']} in {self.root / rec['path']} does not match "
                             f"its checksum: the file is damaged; `vinebench data verify "
-                            f"{self.root}` lists every damaged file: {fix}")
+                            f"{self.root}` lists every damaged file: {self.damage_fix()}")
         return stored if self.schema == 1 else scan_codec.decode(stored, step)
+
+    def damage_fix(self) -> str:
+        """What to do about a damaged scan file of this store."""
+        if self.synthetic and _inside(self.root, cache_dir() / "synth"):
+            return f"delete {self.root} and the synthetic twin is built anew"
+        if self.synthetic:
+            return (f"replace {self.root} by a fresh copy of the twin, or build one with "
+                    "`vinebench data synth`")
+        return "re-ingest the runs they hold"
 
     def clouds(self, rows: Iterable[int]) -> Iterator[np.ndarray]:
         for row in rows:
@@ -212,12 +223,21 @@ def read_index(root: Path) -> tuple[dict, pd.DataFrame]:
     except OSError as exc:
         raise DataError(f"index {index_path} cannot be read ({exc.strerror}): check its "
                         "permissions") from None
-    if fingerprint_of(data) != meta["fingerprint"]:
-        raise DataError(f"index {index_path} does not match the fingerprint {meta['fingerprint'][:16]} "
-                        f"recorded in {root / STORE_FILE}: the file is damaged or was changed; "
-                        f"restore it or re-create the store (`vinebench data verify {root}` checks "
-                        "the whole store)")
+    actual = fingerprint_of(data)
+    if actual != meta["fingerprint"]:
+        raise DataError(f"index {index_path} does not match the fingerprint recorded in "
+                        f"{root / STORE_FILE} ({where_they_differ(actual, meta['fingerprint'])}): "
+                        "the file is damaged or was changed; restore it or re-create the store "
+                        f"(`vinebench data verify {root}` checks the whole store)")
     return meta, parse_index(data, index_path, root, meta["schema"])
+
+
+def where_they_differ(actual: str, recorded: str) -> str:
+    """Two hex digests side by side, from the first digit where they differ."""
+    at = next((i for i, (a, b) in enumerate(zip(actual, recorded)) if a != b),
+              min(len(actual), len(recorded)))
+    return (f"its content hashes to {actual}, the record says {recorded}: they differ from "
+            f"digit {at + 1} on, ...{actual[at:at + 8]} against ...{recorded[at:at + 8]}")
 
 
 def _committed_index(root: Path) -> str | None:
@@ -273,9 +293,18 @@ def scan_format(schema: int) -> ScanFormat:
     return FORMATS[schema]
 
 
-def _open_scan_files(root: Path, table: pd.DataFrame, schema: int) -> dict[str, np.ndarray]:
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        return Path(folder).resolve() in Path(path).resolve().parents
+    except OSError:
+        return False
+
+
+def _open_scan_files(root: Path, table: pd.DataFrame, schema: int,
+                     stats: dict[str, os.stat_result]) -> dict[str, np.ndarray]:
     """Every scan file of the table, memory-mapped (so it stays readable even if a writer
-    deletes it later), checked to hold the points the index says."""
+    deletes it later), checked to hold the points the index says; `stats` gets each one's
+    os.stat."""
     fmt = scan_format(schema)
     arrays = {}
     for rel, points in expected_points(table).items():
@@ -284,13 +313,17 @@ def _open_scan_files(root: Path, table: pd.DataFrame, schema: int) -> dict[str, 
             arr = np.load(path, mmap_mode="r")
         except FileNotFoundError:
             raise _Gone() from None
+        except PermissionError as exc:
+            raise DataError(f"scan file {path} cannot be read ({exc.strerror}): check its "
+                            "permissions (and those of the folders above it)") from None
         except (OSError, ValueError) as exc:
             raise DataError(f"scan file {path} is unreadable ({exc}): re-create the store") from None
         problem = fmt.shape_problem(arr)
         if problem is not None:
             raise DataError(f"scan file {path} {problem} (store schema {schema}): re-create the "
                             "store")
-        if arr.shape[0] != points or path.stat().st_size != fmt.file_size(points):
+        stats[rel] = path.stat()
+        if arr.shape[0] != points or stats[rel].st_size != fmt.file_size(points):
             raise DataError(f"scan file {path} holds {arr.shape[0]} points where the index says "
                             f"{points}: the file is damaged; re-ingest its run or re-create the store")
         arrays[rel] = arr

@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import struct
 import tempfile
 import time
@@ -90,7 +91,8 @@ def _remove_uncommitted(created: list[Path], root: Path) -> None:
 
 
 def write_store(root: Path | str, dataset: str, runs: Iterable[RunData], *, synthetic: bool = False,
-                source: dict | Callable[[], dict] | None = None) -> DatasetStore:
+                source: dict | Callable[[], dict] | None = None,
+                strays: list[str] | None = None) -> DatasetStore:
     """Add runs to the store at `root` (created if absent); a run already there is replaced whole.
 
     `runs` may be a generator and each run's `clouds` a lazy sequence that gives the same clouds
@@ -98,6 +100,8 @@ def write_store(root: Path | str, dataset: str, runs: Iterable[RunData], *, synt
     clouds are streamed to disk, so memory does not grow with the data. `source` (what the
     data was made from) may be a callable, asked after the last run was written. If anything fails
     (or the write is interrupted) the files this call wrote are removed and the store is as before.
+    After the commit, what the clean-up left (an entry of scans/ the store did not write, a file it
+    could not remove) is added to `strays`, one phrase each.
     """
     root = Path(root)
     with writing(root):
@@ -110,7 +114,9 @@ def write_store(root: Path | str, dataset: str, runs: Iterable[RunData], *, synt
         except BaseException:
             _remove(written)
             raise
-        _collect_garbage(root, index_name, paths)
+        left = _collect_garbage(root, index_name, paths)
+    if strays is not None:
+        strays.extend(left)
     return DatasetStore.open(root)
 
 
@@ -163,7 +169,7 @@ def _write_version(root: Path, dataset: str, runs: Iterable[RunData], synthetic:
         "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "source": source if source is not None else old_meta.get("source", {}),
     }
-    atomic_write_text(root / STORE_FILE, json.dumps(meta, indent=2) + "\n")  # the commit
+    atomic_write_text(root / STORE_FILE, json.dumps(meta, indent=2, allow_nan=False) + "\n")  # the commit
     return index_name, set(new["path"])
 
 
@@ -186,7 +192,7 @@ def update_meta(root: Path | str, change: Callable[[dict], dict]) -> None:
     with writing(root):
         meta, _ = read_index(root)
         fixed = {k: meta[k] for k in ("schema", "dataset", "fingerprint", "index", "scans")}
-        atomic_write_text(root / STORE_FILE, json.dumps({**change(dict(meta)), **fixed},
+        atomic_write_text(root / STORE_FILE, json.dumps({**change(dict(meta)), **fixed}, allow_nan=False,
                                                          indent=2) + "\n")
 
 
@@ -291,14 +297,41 @@ def _run_step(run: RunData, name: str) -> int:
         raise DataError(f"run {name}: {exc}: remove such points before writing it") from None
 
 
-def _collect_garbage(root: Path, index_name: str, paths: set[str]) -> None:
-    """Remove what the committed version does not name, and the temporary files of writers that
-    were killed (the lock is held, so no other writer is at work)."""
-    for f in root.glob("index-*.csv"):
-        if f.name != index_name:
+_WRITTEN_INDEX = re.compile(r"index-[0-9a-f]{16}\.csv")
+_WRITTEN_SCANS = re.compile(r"[A-Za-z0-9._-]+-[0-9a-f]{16}\.npy")
+_WRITTEN_TEMP = re.compile(r"\..+" + re.escape(TMP_MARK) + r"[A-Za-z0-9_]+(\.npy)?")
+
+
+def _collect_garbage(root: Path, index_name: str, paths: set[str]) -> list[str]:
+    """Remove what the committed version does not name and the store wrote (older indexes,
+    replaced scan files, the temporary files of writers that were killed: the lock is held, so
+    no other writer is at work), each told by its exact name. Anything else in scans/ is left
+    alone; what was left, or could not be removed, is returned, one phrase each."""
+    strays: list[str] = []
+    entries = [(f, f.name != index_name and _WRITTEN_INDEX.fullmatch(f.name) is not None
+                or _WRITTEN_TEMP.fullmatch(f.name) is not None) for f in _entries(root, strays)]
+    for f in _entries(root / "scans", strays):
+        rel = f"scans/{f.name}"
+        if rel in paths:
+            continue
+        ours = (_WRITTEN_SCANS.fullmatch(f.name) or _WRITTEN_TEMP.fullmatch(f.name)) is not None
+        if not ours or not f.is_file() or f.is_symlink():
+            strays.append(f"{rel} is not a file the store wrote: left as it is")
+            continue
+        entries.append((f, True))
+    for f, remove in entries:
+        if not remove or not f.is_file() or f.is_symlink():
+            continue
+        try:
             f.unlink(missing_ok=True)
-    for f in root.glob(f".*{TMP_MARK}*"):
-        f.unlink(missing_ok=True)
-    for f in (root / "scans").iterdir():
-        if f"scans/{f.name}" not in paths:
-            f.unlink(missing_ok=True)
+        except OSError as exc:
+            strays.append(f"{f.relative_to(root).as_posix()} could not be removed ({exc.strerror})")
+    return strays
+
+
+def _entries(folder: Path, strays: list[str]) -> list[Path]:
+    try:
+        return sorted(folder.iterdir())
+    except OSError as exc:
+        strays.append(f"{folder} could not be listed ({exc.strerror})")
+        return []

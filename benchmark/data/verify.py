@@ -67,19 +67,21 @@ def verify_store(root: Path | str, quiet: bool = True) -> Verification:
     except OSError as exc:
         out.damaged.append(Damage(str(index_path), f"cannot be read ({exc.strerror})"))
         return _done(out, t0)
-    if fingerprint_of(data) != meta["fingerprint"]:
-        out.damaged.append(Damage(str(index_path), "does not match the fingerprint in store.json"))
+    mismatch = fingerprint_of(data) != meta["fingerprint"]
     try:
         table = parse_index(data, index_path, root, meta["schema"])
     except DataError as exc:
-        out.damaged.append(Damage(str(index_path), str(exc)))
+        why = f"does not match the fingerprint in store.json, and {exc}" if mismatch else str(exc)
+        out.damaged.append(Damage(str(index_path), why))
         return _done(out, t0)
+    if mismatch:
+        out.damaged.append(Damage(str(index_path), "does not match the fingerprint in store.json"))
     out.scans = len(table)
     wanted = expected_points(table)
     out.files = len(wanted)
     with progress_bar(len(table), f"verifying {root.name}", quiet, unit="scan") as advance:
         for rel, rows in table.groupby("path", sort=True):
-            damage = _check_file(root / rel, rows, wanted[rel], meta["schema"])
+            damage = check_file(root / rel, rows, wanted[rel], meta["schema"])
             out.scans_checked += len(rows)
             if damage is not None:
                 out.damaged.append(damage)
@@ -93,7 +95,7 @@ def verify_store(root: Path | str, quiet: bool = True) -> Verification:
     return _done(out, t0)
 
 
-def _check_file(path: Path, rows, points: int, schema: int) -> Damage | None:
+def check_file(path: Path, rows, points: int, schema: int) -> Damage | None:
     fmt = scan_format(schema)
     try:
         arr = np.load(path, mmap_mode="r")

@@ -7,7 +7,8 @@ Accepted layouts, one descriptor per scan:
   scan, named by its scan id;
 - `.h5` / `.hdf5`: the same two layouts as datasets at the file's root.
 
-Descriptors are read as float32; NaN or infinite values, duplicate ids and unequal lengths are
+Descriptors are read as float32, all scaled by one power of two (which changes no ranking) so that
+their scale cannot overflow or underflow a distance; NaN or infinite values, duplicate ids and unequal lengths are
 refused with the first offender named. The file is read once, and its SHA-256 is that of the very
 bytes the descriptors were parsed from.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,16 +95,27 @@ def read_descriptor_file(path: Path | str) -> DescriptorFile:
     else:
         members = _load_npz(path, data) if suffix == ".npz" else _load_h5(path, data)
         layout, ids, vectors = _keyed(path, members)
-    with np.errstate(over="ignore"):  # a value beyond float32 becomes inf, refused below
-        vectors = vectors.astype(np.float32)
+    vectors = _unit_scale(vectors)
     if vectors.shape[1] == 0 or len(vectors) == 0:
         raise DataError(f"descriptors {path} are empty (shape {vectors.shape}): {_FIX}")
     bad = np.flatnonzero(~np.isfinite(vectors).all(axis=1))
     if len(bad):
         who = f"scan {ids[bad[0]]}" if ids is not None else f"row {bad[0]}"
         raise DataError(f"descriptors {path}: the descriptor of {who} holds NaN or infinite values "
-                        f"({len(bad)} such descriptors, after conversion to float32): give finite ones")
+                        f"({len(bad)} such descriptors): give finite ones")
     return DescriptorFile(path, sha, layout, ids, vectors)
+
+
+def _unit_scale(vectors: np.ndarray) -> np.ndarray:
+    """The descriptors as float32, all scaled by the one power of two that brings the largest
+    finite magnitude into [0.5, 1): no distance of float32 rows then overflows or vanishes, and
+    since the scaling is exact, it changes no ranking by either similarity."""
+    wide = np.asarray(vectors, dtype=np.float64)
+    finite = np.abs(wide[np.isfinite(wide)])
+    largest = float(finite.max()) if finite.size else 0.0
+    if largest > 0:
+        wide = np.ldexp(wide, -int(np.frexp(largest)[1]))
+    return wide.astype(np.float32)
 
 
 def check_descriptor_path(path: Path) -> None:
@@ -130,12 +143,18 @@ def _load_npy(path: Path, data: bytes) -> np.ndarray:
 
 
 def _load_npz(path: Path, data: bytes) -> dict[str, np.ndarray]:
+    fix = "save them with numpy.savez, ids as a str array"
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-            return {name: npz[name] for name in npz.files}
-    except (ValueError, OSError, EOFError) as exc:
+            members = {name: npz[name] for name in npz.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
         raise DataError(f"descriptors {path} are not a readable .npz archive of plain arrays "
-                        f"({exc}): save them with numpy.savez, ids as a str array") from None
+                        f"({exc}): {fix}") from None
+    for name, member in members.items():
+        if not isinstance(member, np.ndarray):
+            raise DataError(f"descriptors {path}: member {name!r} of the archive is not a numpy "
+                            f"array: {fix}, and nothing else in the archive")
+    return members
 
 
 def _load_h5(path: Path, data: bytes) -> dict[str, np.ndarray]:
@@ -148,11 +167,19 @@ def _load_h5(path: Path, data: bytes) -> dict[str, np.ndarray]:
                 if not isinstance(item, h5py.Dataset):
                     raise DataError(f"descriptors {path}: {name!r} is a group; keep the datasets "
                                     f"at the file's root ({_FIX})")
-                value = item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
+                try:
+                    value = item.asstr()[()] if h5py.check_string_dtype(item.dtype) else item[()]
+                except UnicodeDecodeError:
+                    raise DataError(_not_utf8(path, name)) from None
                 members[name] = np.asarray(value)
             return members
     except OSError as exc:
         raise DataError(f"descriptors {path} are not a readable HDF5 file ({exc})") from None
+
+
+def _not_utf8(path: Path, name: str) -> str:
+    return (f"descriptors {path}: {name!r} holds text that is not valid UTF-8: write the scan ids "
+            "as UTF-8 strings, as `vinebench export --format ids` lists them")
 
 
 def _keyed(path: Path, members: dict[str, np.ndarray]) -> tuple[str, list[str], np.ndarray]:
@@ -198,7 +225,10 @@ def _ids(path: Path, ids: np.ndarray) -> list[str]:
     if ids.ndim != 1:
         raise DataError(f"descriptors {path}: 'ids' has shape {ids.shape}, not (scans,)")
     if ids.dtype.kind == "S":
-        ids = np.char.decode(ids, "utf-8")
+        try:
+            ids = np.char.decode(ids, "utf-8")
+        except UnicodeDecodeError:
+            raise DataError(_not_utf8(path, "ids")) from None
     if ids.dtype.kind not in "UO" or not all(isinstance(s, str) for s in ids.tolist()):
         raise DataError(f"descriptors {path}: 'ids' holds {ids.dtype} values, not scan id strings")
     return [str(s) for s in ids.tolist()]

@@ -29,7 +29,7 @@ import numpy as np
 from vinebench.atomic import atomic_write_text, check_new_folder, check_writable, new_folder
 from vinebench.data.clouds import clean_cloud
 from vinebench.data.store import RUN_KEY_COLUMNS, DatasetStore, run_key
-from vinebench.errors import DataError, FileSystemError
+from vinebench.errors import DataError, FileSystemError, file_system_error
 from vinebench.eval.evaluate import needed_rows
 from vinebench.interop.evalsets import EvaluationSets, evaluation_sets
 from vinebench.interop.pickling import AsList, Foreign, PickleStream
@@ -97,14 +97,24 @@ class ExportSummary:
 
 def export_pnv(protocol: Protocol, store: DatasetStore, out: Path, quiet: bool = False) -> ExportSummary:
     """`--format pnv`: the folder described in the module doc."""
-    from vinebench.interop.readme import readme
-    from vinebench.runner import store_rows
-
     out = Path(out)
     table = protocol.select(store.table)
     splits = protocol.splits(table)
     paths = _cloud_paths(table)
     folders = _cell_folders([s.label for s in splits])
+    try:
+        scans = _export_into(out, protocol, store, table, splits, paths, folders, quiet)
+    except OSError as exc:
+        raise file_system_error(exc, "write the export", out) from None
+    return ExportSummary(out, len(splits), scans)
+
+
+def _export_into(out: Path, protocol: Protocol, store: DatasetStore, table: pd.DataFrame,
+                 splits: list[Split], paths: dict[str, np.ndarray], folders: list[str],
+                 quiet: bool) -> int:
+    from vinebench.interop.readme import readme
+    from vinebench.runner import store_rows
+
     with new_folder(out, f".{out.name}.export-", "--out") as tmp:
         cells = []
         for split, folder in zip(splits, folders):
@@ -116,9 +126,9 @@ def export_pnv(protocol: Protocol, store: DatasetStore, out: Path, quiet: bool =
         ids = evaluated_scan_ids(table, splits)
         (tmp / SCAN_IDS).write_text(ids_text(ids))
         manifest = _manifest(protocol, store, cells, folders, len(rows), len(ids))
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, allow_nan=False) + "\n")
         (tmp / "README.md").write_text(readme(manifest))
-    return ExportSummary(out, len(splits), int(len(rows)))
+    return int(len(rows))
 
 
 def _cloud_paths(table: pd.DataFrame) -> dict[str, np.ndarray]:

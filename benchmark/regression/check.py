@@ -100,6 +100,7 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
     datasets = {cell.protocol: protocol(cell.protocol).dataset for cell in grid}
     paths = {cell: baseline_path(baselines, datasets[cell.protocol], cell) for cell in grid}
     kept, unreadable = _baselines(baselines)
+    misplaced = [] if update else _misplaced(kept, paths)
     twins = {ds: _twin(ds, (data or {}).get(ds)) for ds in sorted(set(datasets.values()))}
     if not update:
         out.other_twin, out.notes = _other_twins(kept, twins, baselines)
@@ -107,6 +108,7 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
             out.unmatched = [f"no baselines in {baselines}: make them with `{UPDATE}`"]
         elif not out.other_twin:  # on another twin every cell differs: its message says it all
             out.unmatched = ([f"{c.name}: no baseline {paths[c]}" for c in grid if paths[c] not in kept]
+                             + misplaced
                              + [f"{p}: the baseline of no cell of the grid"
                                 for p in sorted(set(kept) - set(paths.values()))])
     if update or (kept and not out.other_twin):
@@ -116,7 +118,7 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
         for cell, (new, _) in fresh.items():
             old = kept.get(paths[cell])
             if not update:
-                out.moved += compare(cell, old, new) if old is not None else []
+                out.moved += compare(cell, old, new) if old is not None and _of_cell(old, cell) else []
             elif old is None or _differs(old, new):
                 results.save(paths[cell], new)
                 out.written.append(paths[cell])
@@ -134,6 +136,19 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
         out.records_checked += sum(1 for p in folder.rglob("*.json") if TMP_MARK not in p.name)
     out.seconds = time.perf_counter() - started
     return out
+
+
+def _of_cell(record: dict, cell: GridCell) -> bool:
+    return (record["protocol"]["name"], record["method"]["spec"]) == (cell.protocol, cell.method)
+
+
+def _misplaced(kept: dict[Path, dict], paths: dict[GridCell, Path]) -> list[str]:
+    """A baseline at a cell's path that is the record of another cell (copied there by hand):
+    not drift, so not compared."""
+    return [f"{paths[cell]} is the baseline of {kept[paths[cell]]['method']['spec']} on protocol "
+            f"{kept[paths[cell]]['protocol']['name']}, not of {cell.name}: it was put in the wrong "
+            f"place; move it back (or remove it and make the cell's baseline with `{UPDATE}`)"
+            for cell in paths if paths[cell] in kept and not _of_cell(kept[paths[cell]], cell)]
 
 
 def tolerance(cell: GridCell, old: dict, new: dict) -> float:
@@ -211,10 +226,10 @@ def _other_twins(kept: dict[Path, dict], twins: dict[str, tuple], baselines: Pat
         foreign = [t for t in others if t[1] == version and t[2] != here]
         refused = [t for t in others if t not in foreign]
         if refused:
-            was = "; ".join(f"fingerprint {f[:12]}, generator version {v}"
+            was = "; ".join(f"fingerprint {f}, generator version {v}"
                             for f, v in sorted({t[:2] for t in refused}, key=str))
             failures.append(f"the baselines of {dataset} in {baselines} were made on another {PRESET} "
-                            f"twin ({was}) than this vinebench builds (fingerprint {fingerprint[:12]}, "
+                            f"twin ({was}) than this vinebench builds (fingerprint {fingerprint}, "
                             f"generator version {version}): refresh them with `{UPDATE}` and commit "
                             f"{baselines}")
         elif foreign:

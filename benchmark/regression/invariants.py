@@ -17,6 +17,7 @@ is left alone; one that fails to load is a problem.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,9 @@ from vinebench.errors import RecordError, UnknownNameError
 PROVENANCE_FIELDS = ("vinebench", "git", "python", "numpy", "torch", "platform", "device", "seed",
                      "date")
 EPS = 1e-9
+# The fixes of vinebench.results' messages that name a rerun of the record.
+_RUN_FIX = re.compile(r"(delete it or |put it back beside the record or )?rerun (it |the record )?"
+                      r"with --overwrite always")
 
 
 @dataclass(frozen=True)
@@ -44,7 +48,11 @@ def check_folder(root: Path, refresh: dict[Path, str] | None = None) -> list[Pro
 
     def unreadable(path: Path, exc: RecordError) -> None:
         if not _is_benchmark_output(path):
-            problems.append(Problem(path, str(exc).replace(f"record {path}: ", "")))
+            message = str(exc).replace(f"record {path}: ", "")
+            command = _refresh(path, refresh)
+            if command is not None:  # a baseline is remade by its command, not by a run
+                message = _RUN_FIX.sub(f"remake it with `{command}`", message)
+            problems.append(Problem(path, message))
 
     for path, record in results.iter_records(root, on_error=unreadable):
         problems += [Problem(path, m) for m in record_problems(record, path, _refresh(path, refresh))]

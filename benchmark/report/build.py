@@ -5,16 +5,26 @@
     figures/<name>.png|.pdf        heatmaps, Recall@N curves, latency
     leaderboard.md|.csv|.tex       the standings
     index.html                     the leaderboard page (figures linked from figures/)
+    report-manifest.json           the files above that the report wrote, so that the next report
+                                   removes those it does not write again, and nothing else
+
+A report is built in a temporary folder inside the output folder and moved into place in one
+stretch that Ctrl-C and SIGTERM wait for: the output holds the earlier report or the new one,
+never a mix.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
-from vinebench.atomic import atomic_write_bytes, atomic_write_text, check_writable
-from vinebench.errors import VinebenchError, unknown_name
+from vinebench.atomic import atomic_write_bytes, atomic_write_text, build_dir, check_writable
+from vinebench.errors import VinebenchError, file_system_error, unknown_name
+from vinebench.interrupts import signals_held
 from vinebench.report import FORMATS, PARTS, paper
 from vinebench.report import figures as figs
 from vinebench.report.figures import Figure
@@ -23,6 +33,8 @@ from vinebench.report.leaderboard import leaderboard, page
 from vinebench.report.render import csv_text, latex, markdown
 from vinebench.report.tables import PAPER_TABLES, TABLES, Table, season_groups
 
+MANIFEST = "report-manifest.json"
+STAGE_PREFIX = ".vinebench-report-"
 TABLE_FORMATS = ("md", "tex", "csv")
 FIGURE_FORMATS = ("png", "pdf")
 
@@ -65,14 +77,28 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
     tables = [TABLES[name](inputs, ci) for name in TABLES if name in parts]
     figures = _figures(inputs, parts) if set(formats) & set(FIGURE_FORMATS) else {}
 
-    def write(rel: str, data: str | bytes) -> None:
-        path = out / rel
-        if isinstance(data, bytes):
-            atomic_write_bytes(path, data)
-        else:
-            atomic_write_text(path, data)
-        report.written.append(path)
+    stage = build_dir(out, STAGE_PREFIX, "the report")
+    try:
+        written: list[str] = []
 
+        def write(rel: str, data: str | bytes) -> None:
+            if isinstance(data, bytes):
+                atomic_write_bytes(stage / rel, data)
+            else:
+                atomic_write_text(stage / rel, data)
+            written.append(rel)
+
+        _write_parts(write, inputs, parts, tables, figures, formats, ci)
+        with signals_held():
+            report.removed = _commit(stage, out, written, formats, whole=only is None)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    report.written = [out / rel for rel in written]
+    return report
+
+
+def _write_parts(write, inputs: Inputs, parts: Sequence[str], tables: list[Table],
+                 figures: dict[str, list[Figure]], formats: Sequence[str], ci: bool) -> None:
     for table in tables:
         _write_table(write, f"tables/{table.name}", table, formats)
     for fig in (f for group in figures.values() for f in group):
@@ -87,9 +113,47 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
             write("index.html", page(board, inputs, shown, [t for t in tables if t.name in PAPER_TABLES]))
     if "md" in formats:
         write("report.md", _report_markdown(inputs, tables, figures if "png" in formats else {}))
-    if only is None:
-        report.removed = _remove_stale(out, report.written, formats)
-    return report
+
+
+def _commit(stage: Path, out: Path, written: Sequence[str], formats: Sequence[str],
+            whole: bool) -> list[Path]:
+    """Move the staged files into `out`, then remove the files of the earlier report (as its
+    manifest lists them) that a whole report of the same formats did not write again; the new
+    manifest lists what the report now holds. Returns the paths removed."""
+    earlier = _manifest_files(out)
+    new = set(written)
+    stale = sorted(rel for rel in earlier - new
+                   if whole and PurePosixPath(rel).suffix.lstrip(".") in formats)
+    for rel in written:
+        target = out / rel
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(stage / rel, target)
+        except OSError as exc:
+            raise file_system_error(exc, "write", target) from None
+    kept = sorted(new | (earlier - set(stale)))
+    atomic_write_text(out / MANIFEST, json.dumps({"files": kept}, indent=1, allow_nan=False) + "\n")
+    removed = []
+    for rel in stale:
+        path = out / rel
+        if path.is_file():
+            path.unlink()
+            removed.append(path)
+    return removed
+
+
+def _manifest_files(out: Path) -> set[str]:
+    """The files an earlier report in `out` recorded as its own (none when it kept no manifest,
+    or an unreadable one): plain relative paths inside `out` only."""
+    try:
+        doc = json.loads((out / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return set()
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if not isinstance(files, list):
+        return set()
+    return {f for f in files if isinstance(f, str) and f and not PurePosixPath(f).is_absolute()
+            and ".." not in PurePosixPath(f).parts and f != MANIFEST}
 
 
 def _write_table(write, stem: str, table: Table, formats: Sequence[str]) -> None:
@@ -176,18 +240,3 @@ def _report_markdown(inputs: Inputs, tables: Sequence[Table], figures: dict[str,
         lines += [f"- `{s.source}`: {s.reason}" for s in inputs.skipped]
         lines.append("")
     return "\n".join(lines)
-
-
-def _remove_stale(out: Path, written: Sequence[Path], formats: Sequence[str]) -> list[Path]:
-    """Files of an earlier report in tables/ and figures/ that this one did not write again."""
-    keep = set(written)
-    removed = []
-    for folder in ("tables", "figures"):
-        root = out / folder
-        if not root.is_dir():
-            continue
-        for path in sorted(root.iterdir()):
-            if path.is_file() and path.suffix.lstrip(".") in formats and path not in keep:
-                path.unlink()
-                removed.append(path)
-    return removed

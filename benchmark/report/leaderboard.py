@@ -221,7 +221,7 @@ def _record_section(entry: Entry) -> str:
         ("device", prov.get("device")), ("seed", prov.get("seed")), ("date", prov.get("date")),
     ]
     rows = "".join(f"<dt>{esc(k)}</dt><dd>{esc(cell_text(v, 'text'))}</dd>" for k, v in items)
-    config = json.dumps(rec["method"].get("config", {}), indent=2, sort_keys=True)
+    config = json.dumps(rec["method"].get("config", {}), indent=2, sort_keys=True, allow_nan=False)
     return (f'<section class="record" id="{anchor(entry)}"><h3>{esc(entry.ref)} {esc(entry.spec)} on '
             f"{esc(entry.protocol)}</h3><dl>{rows}</dl><details><summary>method config</summary>"
             f"<pre>{esc(config)}</pre></details></section>")

@@ -150,7 +150,7 @@ def source_info(dataset: str, p: Preset, seed: int) -> dict:
     config = {k: v for k, v in asdict(p).items() if k != "description"}
     return {"kind": "synthetic twin", "generator": GENERATOR, "version": GENERATOR_VERSION,
             "dataset": dataset, "preset": p.name, "seed": int(seed),
-            "preset_config": json.loads(json.dumps(config)),
+            "preset_config": json.loads(json.dumps(config, allow_nan=False)),
             "step_m": {s: p.step[s] for s in SENSORS[dataset]},
             "resolution": {s: p.resolution_of(s) for s in SENSORS[dataset]}, "frames": p.frames}
 
@@ -199,7 +199,7 @@ def build(dataset: str, out: Path, p: Preset, seed: int = 0, *,
             "bags_kept": bool(keep_bags)}
     _stamp_source(out / "store", info)
     (out / "synth.json").write_text(json.dumps({**info, "written": written, "ingest": reports},
-                                               indent=2) + "\n")
+                                               indent=2, allow_nan=False) + "\n")
     if not keep_bags:
         shutil.rmtree(bag_root, ignore_errors=True)
     return info

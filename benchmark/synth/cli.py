@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from vinebench.options import seed_int
 
 
 def add_synth_parser(commands) -> None:
@@ -21,7 +22,7 @@ def add_synth_parser(commands) -> None:
     p.add_argument("--dataset", required=True, choices=DATASETS)
     p.add_argument("--preset", default="default", choices=list(PRESETS),
                    help="how much to simulate (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="world and noise seed (default: %(default)s)")
+    p.add_argument("--seed", type=seed_int, default=0, help="world and noise seed (default: %(default)s)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR",
                    help="a new folder for bags/ and store/")
     p.add_argument("--workers", type=int, default=None,
@@ -47,7 +48,7 @@ def run_synth(args: argparse.Namespace) -> int:
                "scans_per_sensor": {k: int(v) for k, v in table.groupby("sensor").size().items()},
                "source": src}
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(summary, indent=2, allow_nan=False))
         return 0
     print(f"synthetic {store.dataset} twin ({args.preset}, seed {args.seed}): {summary['scans']} "
           f"scans in {summary['runs']} runs of {summary['campaigns']} campaigns "

@@ -130,7 +130,7 @@ class ModelStore:
         atomic_write_bytes(folder / WEIGHTS_FILE, data)
         full = {"schema": MODEL_SCHEMA, "key": asdict(key), **record,
                 "weights": {"file": WEIGHTS_FILE, "sha256": sha, "bytes": len(data)}}
-        atomic_write_text(folder / RECORD_FILE, json.dumps(full, indent=2) + "\n")
+        atomic_write_text(folder / RECORD_FILE, json.dumps(full, indent=2, allow_nan=False) + "\n")
         self.checkpoint(key).unlink(missing_ok=True)
         return TrainedModel(key, folder, folder / WEIGHTS_FILE, sha, full, reused=False)
 

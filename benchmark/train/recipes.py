@@ -149,7 +149,7 @@ class TrainingPlan:
     settings: TrainSettings
 
     def to_json(self) -> dict:
-        plan = json.loads(json.dumps(asdict(self)))
+        plan = json.loads(json.dumps(asdict(self), allow_nan=False))
         if plan["settings"]["quadruplets"] is None:  # pair training: the key it always had
             del plan["settings"]["quadruplets"]
         return plan

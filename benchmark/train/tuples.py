@@ -62,7 +62,7 @@ class TrainingSet:
         """Hash of what the model learns from: each training scan's content hash and position, in
         order, the tuple radii and the dataset."""
         h = hashlib.sha256()
-        h.update(json.dumps({"dataset": self.dataset, "radii": list(self.radii)}).encode())
+        h.update(json.dumps({"dataset": self.dataset, "radii": list(self.radii)}, allow_nan=False).encode())
         for sha, (e, n) in zip(self.shas, self.xy):
             h.update(f"{sha}:{float(e)!r}:{float(n)!r};".encode())
         return h.hexdigest()[:32]
