@@ -14,6 +14,17 @@ from vinebench.cli import run_command
 from vinebench.interrupts import import_whole, signals_held
 
 
+@pytest.fixture(autouse=True)
+def default_dispositions():
+    """Ctrl-C raises KeyboardInterrupt and SIGTERM ends the process, as in an interactive shell,
+    whatever this process inherited (a background job of a script starts with SIGINT ignored)."""
+    previous = {sig: signal.signal(sig, handler) for sig, handler in
+                ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, signal.SIG_DFL))}
+    yield
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
 def test_a_sigterm_inside_a_held_block_ends_the_command_when_the_block_ends(capsys):
     steps = []
 

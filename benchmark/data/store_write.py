@@ -302,26 +302,30 @@ _WRITTEN_SCANS = re.compile(r"[A-Za-z0-9._-]+-[0-9a-f]{16}\.npy")
 _WRITTEN_TEMP = re.compile(r"\..+" + re.escape(TMP_MARK) + r"[A-Za-z0-9_]+(\.npy)?")
 
 
+def written_by_a_store(path: Path, in_scans: bool) -> bool:
+    """Whether `path`, a file in a store's root or (`in_scans`) its scans/ folder, has a name a
+    store write gives: an index, a scan file, or a writer's temporary file."""
+    patterns = (_WRITTEN_SCANS, _WRITTEN_TEMP) if in_scans else (_WRITTEN_INDEX, _WRITTEN_TEMP)
+    return Path(path).is_file() and any(p.fullmatch(Path(path).name) for p in patterns)
+
+
 def _collect_garbage(root: Path, index_name: str, paths: set[str]) -> list[str]:
     """Remove what the committed version does not name and the store wrote (older indexes,
     replaced scan files, the temporary files of writers that were killed: the lock is held, so
     no other writer is at work), each told by its exact name. Anything else in scans/ is left
     alone; what was left, or could not be removed, is returned, one phrase each."""
     strays: list[str] = []
-    entries = [(f, f.name != index_name and _WRITTEN_INDEX.fullmatch(f.name) is not None
-                or _WRITTEN_TEMP.fullmatch(f.name) is not None) for f in _entries(root, strays)]
+    remove = [f for f in _entries(root, strays)
+              if f.name != index_name and written_by_a_store(f, False)]
     for f in _entries(root / "scans", strays):
         rel = f"scans/{f.name}"
         if rel in paths:
             continue
-        ours = (_WRITTEN_SCANS.fullmatch(f.name) or _WRITTEN_TEMP.fullmatch(f.name)) is not None
-        if not ours or not f.is_file() or f.is_symlink():
+        if not written_by_a_store(f, True) or f.is_symlink():
             strays.append(f"{rel} is not a file the store wrote: left as it is")
             continue
-        entries.append((f, True))
-    for f, remove in entries:
-        if not remove or not f.is_file() or f.is_symlink():
-            continue
+        remove.append(f)
+    for f in remove:
         try:
             f.unlink(missing_ok=True)
         except OSError as exc:

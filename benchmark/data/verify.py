@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from vinebench.atomic import TMP_MARK
+from vinebench.data.store_write import written_by_a_store
 from vinebench.data.store import (STORE_FILE, checksum, expected_points, fingerprint_of,
                                   parse_index, read_meta, scan_format)
 from vinebench.errors import DataError
@@ -90,7 +91,7 @@ def verify_store(root: Path | str, quiet: bool = True) -> Verification:
     for path in sorted([*root.glob("index-*.csv"), *root.glob(f".*{TMP_MARK}*"),
                         *(root / "scans").glob("*")]):
         rel = path.relative_to(root).as_posix()
-        if rel not in named:
+        if rel not in named and written_by_a_store(path, path.parent != root):
             out.unreferenced.append(rel)
     return _done(out, t0)
 

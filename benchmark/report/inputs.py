@@ -140,7 +140,7 @@ def collect(folders: list[Path]) -> Inputs:
         def not_a_record(path: Path, exc: RecordError) -> None:
             doc = _benchmark_doc(path)
             if doc is None:
-                found.skipped.append(Skipped(label(path), str(exc).replace(f"{folder}/", f"{name}/")))
+                found.skipped.append(Skipped(label(path), _relabelled(str(exc), path, label(path))))
             elif doc.get("benchmark") == "latency":
                 run = _latency_run(label(path), doc)
                 if isinstance(run, LatencyRun):
@@ -154,6 +154,13 @@ def collect(folders: list[Path]) -> Inputs:
     records.sort(key=lambda r: (r[1]["protocol"]["name"], r[1]["method"]["spec"], r[0]))
     found.entries = [Entry(i + 1, source, record) for i, (source, record) in enumerate(records)]
     return found
+
+
+def _relabelled(message: str, path: Path, label: str) -> str:
+    """`message` about record `path` (and its sidecar), naming both as the report labels them."""
+    sidecar = str(path.with_name(f"{path.stem}{results.DETAIL_MARK}"))
+    return (message.replace(sidecar, label[:-len(path.name)] + f"{path.stem}{results.DETAIL_MARK}")
+            .replace(str(path), label))
 
 
 def _benchmark_doc(path: Path) -> dict | None:
