@@ -183,6 +183,19 @@ def test_a_non_finite_number_option_is_refused(capsys, store, value):
     assert "not a finite number" in err
 
 
+def test_no_option_of_any_command_takes_a_plain_float():
+    import ast
+
+    plain = [f"{path.relative_to(TESTS.parent)}:{node.lineno}"
+             for folder in ("benchmark", "methods", "protocols")
+             for path in (TESTS.parent / folder).rglob("*.py")
+             for node in ast.walk(ast.parse(path.read_text()))
+             if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "add_argument"
+             and any(k.arg == "type" and getattr(k.value, "id", None) == "float"
+                     for k in node.keywords)]
+    assert plain == []  # each takes options.finite_float
+
+
 def test_every_json_the_package_writes_refuses_nan():
     import ast
 
