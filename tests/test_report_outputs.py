@@ -12,9 +12,13 @@ from report_tools import need
 from vinebench.report.build import build_report
 
 
-def test_the_same_records_give_the_same_files_byte_for_byte(sample_report, tmp_path):
-    again = tmp_path / "again"
-    build_report([sample_results(tmp_path / "results")], again, ci=True)
+def test_the_same_records_give_the_same_files_byte_for_byte(sample_report, tmp_path, monkeypatch):
+    from vinebench.cli import main
+
+    sample_results(tmp_path / "results")
+    monkeypatch.chdir(tmp_path)  # the committed report's command, in another folder
+    assert main(["report", "--results", "results", "--ci"]) == 0
+    again = tmp_path / "reports"
     ours = sorted(p.relative_to(sample_report) for p in sample_report.rglob("*") if p.is_file())
     theirs = sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
     assert ours == theirs
@@ -27,11 +31,12 @@ def test_the_same_records_give_the_same_files_byte_for_byte(sample_report, tmp_p
 def test_every_part_is_written(sample_report):
     tables = {p.stem for p in (sample_report / "tables").glob("*.md")}
     assert tables == {"backbones", "params", "dimensionality", "prefixes", "design", "months",
-                      "packages", "latency", "records"}
+                      "packages", "seeds", "budget", "latency", "records"}
     figures = sorted(p.stem for p in (sample_report / "figures").glob("*.png"))
     assert figures == sorted(
         ["curves-blt_zones", "curves-design", "curves-tempo_livox_run2", "curves-tempo_livox_zones",
          "latency", "heatmap-tempo_livox_months-paper", "heatmap-tempo_livox_packages-paper",
+         "twin-vs-paper",
          "heatmap-tempo_livox_months-minkunext_vine-0444f0d9",
          "heatmap-tempo_livox_packages-minkunext_vine-11ff56db"])
     assert {p.stem for p in (sample_report / "figures").glob("*.pdf")} == set(figures)
@@ -53,9 +58,11 @@ def test_a_new_record_leaves_the_other_records_figure_names_alone(tmp_path):
 
 
 @pytest.mark.parametrize("name, size", [
-    ("heatmap-tempo_livox_months-paper", (1680, 870)),       # 5 x 5, the paper's row only
-    ("heatmap-tempo_livox_months-minkunext_vine-0444f0d9", (1680, 1620)),  # ours above the paper's
-    ("heatmap-tempo_livox_packages-paper", (1308, 684)),
+    ("heatmap-tempo_livox_months-paper", (1680, 825)),       # 5 x 5, the paper's row only
+    # ours, the paper's, and ours - paper below them
+    ("heatmap-tempo_livox_months-minkunext_vine-0444f0d9", (1680, 2325)),
+    ("heatmap-tempo_livox_packages-paper", (1308, 639)),
+    ("twin-vs-paper", (1650, 705)),
     ("curves-tempo_livox_zones", (1125, 720)),
     ("latency", (1125, 720)),
 ])
@@ -83,9 +90,23 @@ def test_the_page_opens_from_disk_without_network(sample_report):
 def test_every_table_compiles_with_pdflatex(sample_report, tmp_path):
     (pdflatex,) = need("pdflatex")
     inputs = sorted((sample_report / "tables").glob("*.tex")) + [sample_report / "leaderboard.tex"]
+    assert {"backbones-no-ci.tex", "months-no-ci.tex", "design-no-ci.tex"} <= {p.name for p in inputs}
+    for path in inputs:  # set at its size: never scaled, never below 7 pt (\scriptsize at 10 pt)
+        text = path.read_text()
+        assert not re.search(r"\\(resizebox|scalebox|scriptsize|tiny)", text), path.name
+    months = (sample_report / "tables" / "months.tex").read_text()
+    assert months.count("\\begin{table}") == 5  # one float per training month
+    assert "\\begin{landscape}" in months  # 14 columns with the intervals
+    assert "``Low Cost" in months and "Representation Learning''" in months and '"' not in months
+    no_ci = (sample_report / "tables" / "backbones-no-ci.tex").read_text()
+    assert "95\\% CI" not in no_ci and "R@1\\% paper" in no_ci
+    records = (sample_report / "tables" / "records.tex").read_text()
+    assert "\\begin{table}" in records
+    seeds = (sample_report / "tables" / "seeds.tex").read_text()  # no rows yet: header and notes
+    assert "\\begin{tabular}" in seeds and "No cell has records of several training seeds" in seeds
     doc = tmp_path / "tables.tex"
     doc.write_text("\\documentclass{article}\n\\usepackage[margin=2cm]{geometry}\n"
-                   "\\usepackage{booktabs,graphicx}\n\\begin{document}\n"
+                   "\\usepackage{booktabs,longtable,pdflscape,array}\n\\begin{document}\n"
                    + "".join(f"\\input{{{p}}}\n\\clearpage\n" for p in inputs)
                    + "\\end{document}\n")
     done = subprocess.run([pdflatex, "-interaction=nonstopmode", "-halt-on-error", doc.name],
