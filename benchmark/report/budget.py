@@ -67,7 +67,7 @@ def planned_clouds(record: dict) -> int:
 
 
 def _chain_key(record: dict) -> str:
-    plan = json.loads(json.dumps(record["training"]["plan"]))
+    plan = json.loads(json.dumps(record["training"]["plan"], allow_nan=False))
     plan["settings"].pop("epochs", None)
     return config_hash(plan)
 

@@ -196,7 +196,7 @@ class TrainingPlan:
     def continues(self, other: dict) -> bool:
         """Whether the plan `other` (as `to_json` gives it) is this plan stopped after fewer
         epochs, the same in all else."""
-        mine, theirs = self.to_json(), json.loads(json.dumps(other))
+        mine, theirs = self.to_json(), json.loads(json.dumps(other, allow_nan=False))
         try:
             shorter = theirs["settings"].pop("epochs") < mine["settings"].pop("epochs")
         except (KeyError, TypeError):
