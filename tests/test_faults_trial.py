@@ -576,6 +576,21 @@ def test_data_verify_lists_a_damaged_index_once(store):
     assert "does not match the fingerprint" in damaged[0].problem
 
 
+def test_data_verify_tells_each_kind_of_store_its_own_fix(store, tmp_path):
+    from vinebench.data.verify import verification_text, verify_store
+
+    index = next(store.glob("index-*.csv"))
+    index.write_bytes(b"\xff\xfe not an index")
+    first = verification_text(verify_store(store)).splitlines()[0]
+    assert first.endswith("restore the damaged index or store.json from a copy, or re-create "
+                          "the store") and "re-ingest" not in first
+    twin = synthetic_copy(tmp_path)
+    flip_a_byte(next((twin / "scans").glob("*.npy")))
+    first = verification_text(verify_store(twin)).splitlines()[0]
+    assert first.endswith(f"replace {twin} by a fresh copy of the twin, or build one with "
+                          "`vinebench data synth`") and "re-ingest" not in first
+
+
 # --- 11. tests that send signals set the dispositions they rely on --------------------------------
 
 def test_the_interrupt_tests_pass_when_sigint_is_inherited_as_ignored(tmp_path):

@@ -160,12 +160,7 @@ class DatasetStore:
 
     def damage_fix(self) -> str:
         """What to do about a damaged scan file of this store."""
-        if self.synthetic and _inside(self.root, cache_dir() / "synth"):
-            return f"delete {self.root} and the synthetic twin is built anew"
-        if self.synthetic:
-            return (f"replace {self.root} by a fresh copy of the twin, or build one with "
-                    "`vinebench data synth`")
-        return "re-ingest the runs they hold"
+        return damage_fix(self.root, self.synthetic)
 
     def clouds(self, rows: Iterable[int]) -> Iterator[np.ndarray]:
         for row in rows:
@@ -291,6 +286,17 @@ def expected_points(table: pd.DataFrame) -> dict[str, int]:
 
 def scan_format(schema: int) -> ScanFormat:
     return FORMATS[schema]
+
+
+def damage_fix(root: Path, synthetic: bool) -> str:
+    """What to do about damaged scan files of the store at `root`: a twin in the cache is built
+    anew, a copy of one is replaced, an ingested store re-ingests the runs they hold."""
+    if synthetic and _inside(root, cache_dir() / "synth"):
+        return f"delete {root} and the synthetic twin is built anew"
+    if synthetic:
+        return (f"replace {root} by a fresh copy of the twin, or build one with "
+                "`vinebench data synth`")
+    return "re-ingest the runs they hold"
 
 
 def _inside(path: Path, folder: Path) -> bool:

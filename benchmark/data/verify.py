@@ -18,8 +18,8 @@ import numpy as np
 
 from vinebench.atomic import TMP_MARK
 from vinebench.data.store_write import written_by_a_store
-from vinebench.data.store import (STORE_FILE, checksum, expected_points, fingerprint_of,
-                                  parse_index, read_meta, scan_format)
+from vinebench.data.store import (STORE_FILE, checksum, damage_fix, expected_points,
+                                  fingerprint_of, parse_index, read_meta, scan_format)
 from vinebench.errors import DataError
 from vinebench.progress import progress_bar
 
@@ -41,6 +41,7 @@ class Verification:
     damaged: list[Damage] = field(default_factory=list)
     unreferenced: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    fix: str = ""  # what to do about the damaged files, when some are
 
     @property
     def ok(self) -> bool:
@@ -60,21 +61,21 @@ def verify_store(root: Path | str, quiet: bool = True) -> Verification:
         meta = read_meta(root)
     except DataError as exc:
         out.damaged.append(Damage(str(root / STORE_FILE), str(exc)))
-        return _done(out, t0)
+        return _done(out, t0, {})
     out.fingerprint = meta["fingerprint"]
     index_path = root / meta["index"]
     try:
         data = index_path.read_bytes()
     except OSError as exc:
         out.damaged.append(Damage(str(index_path), f"cannot be read ({exc.strerror})"))
-        return _done(out, t0)
+        return _done(out, t0, meta)
     mismatch = fingerprint_of(data) != meta["fingerprint"]
     try:
         table = parse_index(data, index_path, root, meta["schema"])
     except DataError as exc:
         why = f"does not match the fingerprint in store.json, and {exc}" if mismatch else str(exc)
         out.damaged.append(Damage(str(index_path), why))
-        return _done(out, t0)
+        return _done(out, t0, meta)
     if mismatch:
         out.damaged.append(Damage(str(index_path), "does not match the fingerprint in store.json"))
     out.scans = len(table)
@@ -93,7 +94,7 @@ def verify_store(root: Path | str, quiet: bool = True) -> Verification:
         rel = path.relative_to(root).as_posix()
         if rel not in named and written_by_a_store(path, path.parent != root):
             out.unreferenced.append(rel)
-    return _done(out, t0)
+    return _done(out, t0, meta)
 
 
 def check_file(path: Path, rows, points: int, schema: int) -> Damage | None:
@@ -120,9 +121,22 @@ def check_file(path: Path, rows, points: int, schema: int) -> Damage | None:
     return None
 
 
-def _done(out: Verification, t0: float) -> Verification:
+def _done(out: Verification, t0: float, meta: dict) -> Verification:
     out.seconds = time.perf_counter() - t0
+    if out.damaged:
+        out.fix = _fix(Path(out.store), meta, out.damaged)
     return out
+
+
+def _fix(root: Path, meta: dict, damaged: list[Damage]) -> str:
+    """What to do about the damaged files: a twin is replaced as a whole (store.damage_fix);
+    an ingested store re-ingests the runs of its damaged scan files, and restores a damaged
+    index or store.json or is re-created."""
+    if meta.get("synthetic"):
+        return damage_fix(root, True)
+    if all(Path(d.file).parent.name == "scans" for d in damaged):
+        return "re-ingest the runs of the damaged scan files"
+    return "restore the damaged index or store.json from a copy, or re-create the store"
 
 
 def verification_text(v: Verification) -> str:
@@ -133,8 +147,7 @@ def verification_text(v: Verification) -> str:
                  f"the index and fingerprint {v.fingerprint[:16]} ({v.seconds:.1f} s)"]
     else:
         lines = [f"store {v.store} is damaged: {len(v.damaged)} damaged file(s), "
-                 f"{sum(d.scans for d in v.damaged)} unusable scan(s) of {v.scans}; re-ingest the "
-                 "runs of the damaged scan files (or re-create the store)", "",
+                 f"{sum(d.scans for d in v.damaged)} unusable scan(s) of {v.scans}: {v.fix}", "",
                  tabulate([asdict(d) for d in v.damaged], headers="keys")]
     if v.unreferenced:
         lines += ["", f"{len(v.unreferenced)} file(s) the store no longer names (left by an "
