@@ -181,7 +181,7 @@ def test_changed_bytes_in_a_scan_are_refused_and_never_reach_the_cache(capsys, s
     intact = (sorted((store / "scans").iterdir())[0]).read_bytes()
     damaged = _flip_scan_bytes(store)
     code, _, err = cli(capsys, *args, "--out", tmp_path / "o")
-    one_line_error(code, err, str(damaged), "does not match its checksum", "data verify")
+    one_line_error(code, err, str(damaged), "do not match their checksums", "data verify")
     assert not list(tmp_path.glob("o/**/*.json"))
     damaged.write_bytes(intact)
     code, _, _ = cli(capsys, *args, "--out", tmp_path / "o")
