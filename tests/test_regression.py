@@ -51,10 +51,13 @@ def test_a_sound_record_has_no_problem(tmp_path):
 
 @pytest.mark.parametrize("damage, message", [
     (lambda r: r["recall_at"].__setitem__(3, 10.0), "recall_at must not decrease with N"),
-    (lambda r: r.__setitem__("recall_at_1pct", 60.0), "Recall@1 75.0000 is above Recall@1% 60.0000"),
-    (lambda r: r.__setitem__("queries_evaluated", 9), "queries_evaluated 9 is not its splits' sum 8"),
+    # summary numbers that their pairs do not give are refused by the detail check first
+    (lambda r: r.__setitem__("recall_at_1pct", 60.0),
+     "the record recall_at_1pct: stored 60, its per-query ranks give 87.5"),
+    (lambda r: r.__setitem__("queries_evaluated", 9),
+     "the record queries_evaluated: stored 9, its per-query ranks give 8"),
     (lambda r: r["splits"][0].__setitem__("queries_skipped", 2),
-     "split 'tempo_livox_zones': queries_skipped 2 is not its pairs' sum 0"),
+     "split 'tempo_livox_zones' queries_skipped: stored 2, its per-query ranks give 0"),
     (lambda r: r["provenance"].pop("torch"), "provenance lacks torch"),
     (lambda r: r["provenance"]["git"].__setitem__("commit", None), "provenance lacks git.commit"),
     (lambda r: r.__setitem__("schema_version", 7), "schema_version 7"),
@@ -135,28 +138,57 @@ def test_update_makes_the_baselines_and_the_check_then_passes(zone_store, tmp_pa
     assert mini_check(zone_store, root, update=True).written == []
 
 
+def drift(path: Path) -> dict:
+    """Make the baseline at `path` the record of a run whose first query is no longer found: its
+    numbers as its ranks give them, so that it loads (an edited number alone is refused)."""
+    from vinebench.eval.metrics import MISS, from_first_hit
+    from vinebench.record_numbers import recomputed
+
+    rec = results.load(path)
+    pair = rec["splits"][0]["pairs"][0]
+    pair["first_hit"][0] = MISS
+    ranks = from_first_hit(pair["label"], pair["first_hit"], pair["n_database"], pair["queries_skipped"])
+    pair.update(recall_at=ranks.recall_at, recall_at_1pct=ranks.recall_at_1pct, mrr=ranks.mrr)
+    for _, stored, numbers in list(recomputed(rec)):
+        stored.update(numbers)
+    results.save(path, rec)
+    return results.load(path)
+
+
 def test_a_moved_cell_fails_with_old_new_and_difference_and_nothing_is_rewritten(zone_store, tmp_path):
     root = tmp_path / "results"
     mini_check(zone_store, root, update=True)
     path = baseline(root)
-    true_r1 = results.load(path)["recall_at"][0]
-    edit(path, lambda d: d["recall_at"].__setitem__(0, true_r1 - 0.5))
-    edit(path, lambda d: d.__setitem__("queries_skipped", d["queries_skipped"] + 1))
+    true = results.load(path)
+    old = drift(path)
+    assert old["recall_at"][0] < true["recall_at"][0]
     before = path.read_bytes()
     res = mini_check(zone_store, root)
     assert not res.ok
-    assert [(m.metric, m.old, m.new) for m in res.moved] == [
-        ("R@1", true_r1 - 0.5, true_r1),
-        ("queries skipped", results.load(path)["queries_skipped"], results.load(path)["queries_skipped"] - 1)]
-    assert res.moved[0].difference == pytest.approx(0.5) and res.moved[0].tolerance == 0.1
+    assert ("R@1", old["recall_at"][0], true["recall_at"][0]) in [(m.metric, m.old, m.new) for m in res.moved]
+    moved = next(m for m in res.moved if m.metric == "R@1")
+    assert moved.difference == pytest.approx(true["recall_at"][0] - old["recall_at"][0])
+    assert moved.tolerance == 0.1
     assert path.read_bytes() == before
     # within the tolerance is no move
-    edit(path, lambda d: (d["recall_at"].__setitem__(0, true_r1 - 0.09),
-                          d.__setitem__("queries_skipped", d["queries_skipped"] - 1)))
-    assert mini_check(zone_store, root).ok
+    near = {**true, "recall_at": [true["recall_at"][0] - 0.09, *true["recall_at"][1:]]}
+    assert check.compare(CELL, near, true) == []
+    assert [m.metric for m in check.compare(CELL, {**near, "recall_at": [
+        true["recall_at"][0] - 0.5, *true["recall_at"][1:]]}, true)] == ["R@1"]
     # --update writes the one that differs
     assert mini_check(zone_store, root, update=True).written == [path]
-    assert results.load(path)["recall_at"][0] == true_r1
+    assert results.load(path)["recall_at"] == true["recall_at"]
+
+
+def test_a_baseline_whose_numbers_were_edited_is_remade_not_compared(zone_store, tmp_path):
+    root = tmp_path / "results"
+    mini_check(zone_store, root, update=True)
+    edit(baseline(root), lambda d: d["recall_at"].__setitem__(0, d["recall_at"][0] - 0.5))
+    res = mini_check(zone_store, root)
+    assert not res.ok and res.moved == [] and res.unmatched == []
+    (problem,) = res.problems
+    assert problem.path == baseline(root) and "disagree with its per-query detail" in problem.message
+    assert "remake it with `vinebench check --update`" in problem.message
 
 
 def test_baselines_of_another_twin_say_so_instead_of_listing_cells(zone_store, tmp_path):
@@ -168,7 +200,8 @@ def test_baselines_of_another_twin_say_so_instead_of_listing_cells(zone_store, t
     assert not res.ok and res.moved == [] and res.cells == {} and res.unmatched == []
     (message,) = res.other_twin
     assert message.startswith(f"the baselines of tempo-vine in {root / 'regression'} were made on "
-                              "another tiny twin (fingerprint 0123456789ab, generator version 0) than "
+                              "another tiny twin (fingerprint 0123456789abcdef0123456789abcdef, "
+                              "generator version 0) than "
                               "this vinebench builds (fingerprint ")
     assert message.endswith(f"refresh them with `vinebench check --update` and commit {root / 'regression'}")
     assert mini_check(zone_store, root, update=True).written == [baseline(root)]
@@ -190,7 +223,8 @@ def test_a_fingerprint_from_another_processor_is_a_note_and_the_cells_are_compar
     edit(baseline(root), lambda d: d["provenance"].__setitem__("cpu", cpu()))
     res = mini_check(zone_store, root)
     assert not res.ok and res.notes == [] and res.cells == {}
-    assert "were made on another tiny twin (fingerprint 0123456789ab, generator version" in res.other_twin[0]
+    assert ("were made on another tiny twin (fingerprint 0123456789abcdef0123456789abcdef, "
+            "generator version") in res.other_twin[0]
 
 
 def test_a_learned_cell_from_another_processor_is_held_to_the_cross_processor_tolerance():
@@ -228,13 +262,13 @@ def test_the_command_prints_the_moved_table_and_exits_1(zone_store, tmp_path, mo
         folder, grid=(CELL,), data={"tempo-vine": zone_store}, **kw))
     assert main(["check", "--update", "--quiet", "--results", str(root)]) == 0
     assert f"wrote {baseline(root)}" in capsys.readouterr().out
-    edit(baseline(root), lambda d: d.__setitem__("recall_at_1pct", 1.0))
+    true, old = results.load(baseline(root)), drift(baseline(root))
     assert main(["check", "--quiet", "--results", str(root)]) == 1
     out, err = capsys.readouterr()
     assert "1 cells moved from their baselines (nothing was rewritten" in err
     row = next(line for line in err.splitlines() if line.startswith("scan_context @ tempo_livox_zones"))
-    new = results.load(baseline(root))  # the edited baseline: R@1% 1.0
-    assert row.split()[3:5] == ["R@1%", "+1.00"] and new["recall_at_1pct"] == 1.0
+    assert row.split()[3:5] == ["R@1", f"{old['recall_at'][0]:+.2f}"]  # the metric, its old value
+    assert true["recall_at"][0] > old["recall_at"][0]
     assert "vinebench check: FAILED" in out
 
 

@@ -27,7 +27,8 @@ def main(args) -> int:
 
     from vinebench.errors import VinebenchError
 
-    if not args.results.is_dir():
+    if args.results.exists() and not args.results.is_dir() or not (args.results.exists()
+                                                                   or args.update):
         what = "is not a folder" if args.results.exists() else "does not exist"
         raise VinebenchError(f"--results {args.results} {what}: pass the folder of result records "
                              "(default: results)")

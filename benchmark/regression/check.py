@@ -104,10 +104,12 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
     twins = {ds: _twin(ds, (data or {}).get(ds)) for ds in sorted(set(datasets.values()))}
     if not update:
         out.other_twin, out.notes = _other_twins(kept, twins, baselines)
-        if not kept:
+        if not kept and not unreadable:
             out.unmatched = [f"no baselines in {baselines}: make them with `{UPDATE}`"]
         elif not out.other_twin:  # on another twin every cell differs: its message says it all
-            out.unmatched = ([f"{c.name}: no baseline {paths[c]}" for c in grid if paths[c] not in kept]
+            # an unreadable baseline is a problem of the folder (check_folder), not a missing one
+            out.unmatched = ([f"{c.name}: no baseline {paths[c]}" for c in grid
+                              if paths[c] not in kept and paths[c] not in unreadable]
                              + misplaced
                              + [f"{p}: the baseline of no cell of the grid"
                                 for p in sorted(set(kept) - set(paths.values()))])
