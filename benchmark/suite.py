@@ -129,9 +129,15 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
     methods' cells, which train their models first when the model store has none (each distinct
     model once)."""
     from vinebench.runner import RunOptions, UntrainableError, run
+    from vinebench.train.modelstore import MissingModelError
 
     suite = get_suite(name)
     check_writable(out, "--out")
+    check_suite_training(training or {})
+    variants = {spec: cell_variants(suite, spec, training)  # refusals before any cell runs
+                for spec in dict.fromkeys(spec for spec, _ in suite.cells())
+                if why_missing(spec) is None
+                and method_entry(parse_method_spec(spec)[0]).meta.learned}
     stores = stores_by_dataset(data)
     datasets = {proto: protocol(proto).dataset for proto in suite.protocols}
     cells = suite_cells(name, data, shard, preset)
@@ -144,8 +150,8 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
                 outcomes.append(CellOutcome(spec, proto, "missing", reason))
                 advance(1)
                 continue
-            learned = method_entry(parse_method_spec(spec)[0]).meta.learned
-            for variant, fields in (cell_variants(suite, spec, training) if learned else [("", {})]):
+            learned = spec in variants
+            for variant, fields in variants.get(spec, [("", {})]):
                 try:
                     res = run(RunOptions(method=spec, protocol=proto, data=stores.get(datasets[proto]),
                                          out=out, seed=seed, preset=preset, overwrite=overwrite,
@@ -155,10 +161,27 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
                 except UntrainableError as exc:
                     outcomes.append(CellOutcome(spec, proto, "missing", str(exc).split(":")[0],
                                                 variant=variant))
+                except MissingModelError as exc:
+                    outcomes.append(CellOutcome(spec, proto, "missing", str(exc), variant=variant))
                 except VinebenchError as exc:
                     outcomes.append(CellOutcome(spec, proto, "failed", str(exc), variant=variant))
             advance(1)
     return outcomes
+
+
+def check_suite_training(training: dict) -> None:
+    """The training options of a suite, checked before its first cell: a cell that trains may
+    come after others have run for minutes."""
+    from vinebench.runner import check_training_values
+    from vinebench.train.modelstore import MissingModelError
+
+    check_training_values(training.get("recipe", "auto"), training.get("epochs"),
+                          training.get("batch_size"))
+    models = training.get("models")
+    if models is not None and not training.get("train_missing", True) and not Path(models).is_dir():
+        raise MissingModelError(f"--models {models}: no such folder; `vinebench train --method M "
+                                f"--protocol P --models {models}` trains the models a suite's "
+                                "learned cells use into it")
 
 
 @dataclass

@@ -25,7 +25,7 @@ from pathlib import Path, PurePosixPath
 from vinebench.atomic import atomic_write_bytes, atomic_write_text, build_dir, check_writable
 from vinebench.errors import VinebenchError, file_system_error, unknown_name
 from vinebench.interrupts import signals_held
-from vinebench.report import FORMATS, PARTS, budget, paper, seeds
+from vinebench.report import FORMATS, PARTS, budget, paper, seeds, vineyard
 from vinebench.report import figures as figs
 from vinebench.report.figures import Figure
 from vinebench.report.inputs import Inputs, collect, source_names
@@ -79,6 +79,8 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
     report = Report(inputs)
     studies = {**TABLES, "seeds": seeds.seeds, "budget": budget.budget}
     tables = [studies[name](inputs, ci) for name in PARTS if name in studies and name in parts]
+    if "vineyard" in parts:
+        tables += vineyard.tables(inputs)
     summary = summarise(inputs)
     pending = waiting_figures(inputs, parts, summary)
     figures = _figures(inputs, parts, summary) if set(formats) & set(FIGURE_FORMATS) else {}
@@ -232,6 +234,8 @@ def _figures(inputs: Inputs, parts: Sequence[str], summary: Summary) -> dict[str
                 Figure("curves-design", title, figs.draw(figs.recall_curves, title, entries)))
     if "budget" in parts:
         out["budget"] = budget.figures(inputs)
+    if "vineyard" in parts:
+        out.update(vineyard.figures(inputs))
     if "latency" in parts and inputs.latency:
         out.setdefault("latency", []).append(
             Figure("latency", "Embedding latency versus points per cloud",
