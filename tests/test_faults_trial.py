@@ -123,8 +123,8 @@ def test_overwrite_never_refuses_a_record_of_another_data_store(capsys, store, t
     other = make_store(tmp_path / "other", zone_runs(26))
     code, stdout, err = cli(capsys, *RUN, "--method", "scan_context", "--data", other, "--out", out,
                             "--overwrite", "never")
-    one_line_error(code, err, str(path), "another --data store", str(store), str(other),
-                   "--overwrite never keeps it")
+    one_line_error(code, err, str(path), "another --data store", f"the record's is {store.name}",
+                   f"this run's {other.name}", "--overwrite never keeps it")
     assert stdout == "" and path.read_bytes() == before
 
 

@@ -243,7 +243,7 @@ def run_rows(args: argparse.Namespace) -> int:
                   + summary_text(doc) + check_line + "\n")
             sys.stdout.flush()
     if args.json:
-        print(json.dumps({"stores": docs}, indent=2))
+        print(json.dumps({"stores": docs}, indent=2, allow_nan=False))
     return 0
 
 

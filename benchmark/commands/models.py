@@ -32,7 +32,7 @@ def list_main(args) -> int:
         print(json.dumps({"root": str(store.root),
                           "models": [{"folder": m.name, "complete": m.record is not None,
                                       "problem": m.problem, "record": m.record} for m in kept]},
-                         indent=2))
+                         indent=2, allow_nan=False))
         return 0
     if not kept:
         print(f"no trained models in {store.root}; `vinebench train --method M --protocol P` "

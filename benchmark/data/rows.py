@@ -337,7 +337,7 @@ def _to_bytes(labels: RowLabels) -> bytes:
     np.savez_compressed(buf, scan_id=labels.scan_id.astype(str), place=labels.place,
                         inter_row=labels.inter_row, pass_index=labels.pass_index,
                         along=labels.along, lateral=labels.lateral, heading=labels.heading,
-                        meta=np.array(json.dumps(meta)))
+                        meta=np.array(json.dumps(meta, allow_nan=False)))
     return buf.getvalue()
 
 
