@@ -7,9 +7,9 @@ Accepted layouts, one descriptor per scan:
   scan, named by its scan id;
 - `.h5` / `.hdf5`: the same two layouts as datasets at the file's root.
 
-Descriptors are read as float32, all scaled by one power of two (which changes no ranking) so that
-their scale cannot overflow or underflow a distance; NaN or infinite values, duplicate ids and unequal lengths are
-refused with the first offender named. The file is read once, and its SHA-256 is that of the very
+Descriptors are read as float32; at a scale that would overflow or underflow a distance, all are
+scaled by one power of two (which changes no ranking); NaN or infinite values, duplicate ids and
+unequal lengths are refused with the first offender named. The file is read once, and its SHA-256 is that of the very
 bytes the descriptors were parsed from.
 """
 
@@ -106,15 +106,23 @@ def read_descriptor_file(path: Path | str) -> DescriptorFile:
     return DescriptorFile(path, sha, layout, ids, vectors)
 
 
+# Within this range of the largest magnitude, float32 distances of descriptors up to 2**40
+# long neither overflow nor vanish, and the descriptors are kept in their own units (so are the
+# record's loop-closure distance thresholds).
+_SAFE_EXPONENTS = (-40, 40)
+
+
 def _unit_scale(vectors: np.ndarray) -> np.ndarray:
-    """The descriptors as float32, all scaled by the one power of two that brings the largest
-    finite magnitude into [0.5, 1): no distance of float32 rows then overflows or vanishes, and
-    since the scaling is exact, it changes no ranking by either similarity."""
+    """The descriptors as float32; where their largest finite magnitude lies outside the safe
+    range, all scaled by the one power of two that brings it into [0.5, 1): no distance of
+    float32 rows then overflows or vanishes, and since the scaling is exact, it changes no
+    ranking by either similarity."""
     wide = np.asarray(vectors, dtype=np.float64)
     finite = np.abs(wide[np.isfinite(wide)])
     largest = float(finite.max()) if finite.size else 0.0
-    if largest > 0:
-        wide = np.ldexp(wide, -int(np.frexp(largest)[1]))
+    exponent = int(np.frexp(largest)[1]) if largest > 0 else 0
+    if largest > 0 and not _SAFE_EXPONENTS[0] <= exponent <= _SAFE_EXPONENTS[1]:
+        wide = np.ldexp(wide, -exponent)
     return wide.astype(np.float32)
 
 
