@@ -321,7 +321,7 @@ def _record_section(entry: Entry, files: dict[str, str]) -> str:
     if href is not None:
         rows = rows.replace(f"<dd>{esc(entry.source)}</dd>",
                             f'<dd><a href="{esc(href)}">{esc(entry.source)}</a></dd>', 1)
-    config = json.dumps(rec["method"].get("config", {}), indent=2, sort_keys=True)
+    config = json.dumps(rec["method"].get("config", {}), indent=2, sort_keys=True, allow_nan=False)
     return (f'<section class="record" id="{anchor(entry)}"><h3>{esc(entry.ref)} {esc(entry.spec)} on '
             f"{esc(entry.protocol)}</h3><dl>{rows}</dl><details><summary>method config</summary>"
             f"<pre>{esc(config)}</pre></details></section>")

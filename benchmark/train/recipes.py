@@ -158,7 +158,7 @@ class TrainingPlan:
     settings: TrainSettings
 
     def to_json(self) -> dict:
-        plan = json.loads(json.dumps(asdict(self)))
+        plan = json.loads(json.dumps(asdict(self), allow_nan=False))
         # Settings that are off leave the plan as it was before they existed, so its hash (and the
         # model it keys) stays the same: pair training, no validation slice.
         for name in ("quadruplets", "validation"):
@@ -196,7 +196,7 @@ class TrainingPlan:
     def continues(self, other: dict) -> bool:
         """Whether the plan `other` (as `to_json` gives it) is this plan stopped after fewer
         epochs, the same in all else."""
-        mine, theirs = self.to_json(), json.loads(json.dumps(other))
+        mine, theirs = self.to_json(), json.loads(json.dumps(other, allow_nan=False))
         try:
             shorter = theirs["settings"].pop("epochs") < mine["settings"].pop("epochs")
         except (KeyError, TypeError):
