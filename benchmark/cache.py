@@ -39,13 +39,34 @@ class DescriptorCache:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             try:
-                self._db = self._connect()
+                self._db = self._connect_when_free()
+            except sqlite3.OperationalError:
+                raise  # locked by another process past its waits, or not openable: not damage
             except sqlite3.DatabaseError as exc:
                 self._set_aside(exc)
                 self._db = self._connect()
-        except (OSError, sqlite3.OperationalError) as exc:
+        except sqlite3.OperationalError as exc:
+            if _busy(exc):
+                raise DataError(f"the descriptor cache {self.path} stayed locked by another "
+                                f"process ({exc}): run again when it has finished, or pass "
+                                "--no-cache") from None
             raise DataError(f"the descriptor cache {self.path} cannot be opened ({exc}): set "
                             f"{CACHE_ENV} to a folder you can write to, or pass --no-cache") from None
+        except OSError as exc:
+            raise DataError(f"the descriptor cache {self.path} cannot be opened ({exc}): set "
+                            f"{CACHE_ENV} to a folder you can write to, or pass --no-cache") from None
+
+    def _connect_when_free(self, tries: int = 5) -> sqlite3.Connection:
+        """`_connect`, waiting again while another process holds the database: switching it to
+        WAL can report it locked at once, without the connection's timeout."""
+        for attempt in range(tries):
+            try:
+                return self._connect()
+            except sqlite3.OperationalError as exc:
+                if attempt == tries - 1 or not _busy(exc):
+                    raise
+                time.sleep(0.5 * 2 ** attempt)
+        raise AssertionError("unreachable")
 
     def _connect(self) -> sqlite3.Connection:
         db = sqlite3.connect(self.path, timeout=60)
@@ -112,3 +133,7 @@ class DescriptorCache:
 
     def close(self) -> None:
         self._db.close()
+
+
+def _busy(exc: sqlite3.OperationalError) -> bool:
+    return "locked" in str(exc) or "busy" in str(exc)

@@ -117,8 +117,7 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
         # The protocol and the data are known before any training: a record of others is refused
         # before a model is trained for it.
         _refuse_other_inputs(path, results.same_inputs(
-            existing, existing["method"], {"hash": cell.protocol.hash()},
-            {"fingerprint": store.fingerprint}))
+            existing, existing["method"], {"hash": cell.protocol.hash()}, dataset_doc(store)))
     table = cell.protocol.select(store.table)
     splits = cell.protocol.splits(table)
     t0 = time.perf_counter()

@@ -600,3 +600,38 @@ def test_the_descriptor_cache_never_serves_descriptors_of_changed_code(store, tm
         assert changed["recall_at"] != first["recall_at"]
     finally:
         methods.unregister("changing")
+
+
+def test_a_descriptor_cache_locked_by_another_process_is_waited_for_and_never_set_aside(
+        tmp_path, monkeypatch):
+    # Two processes opening a new cache at once: switching it to WAL reports "database is
+    # locked" at once, without the connection's timeout.
+    import sqlite3
+
+    import vinebench.cache as cache_module
+    from vinebench.cache import DescriptorCache
+    from vinebench.errors import DataError
+
+    path = tmp_path / "descriptors.sqlite"
+    DescriptorCache(path).close()
+    real = DescriptorCache._connect
+    calls = {"n": 0}
+
+    def locked_for(times):
+        def connect(self):
+            calls["n"] += 1
+            if calls["n"] <= times:
+                raise sqlite3.OperationalError("database is locked")
+            return real(self)
+        return connect
+
+    monkeypatch.setattr(cache_module.time, "sleep", lambda s: None)
+    monkeypatch.setattr(DescriptorCache, "_connect", locked_for(2))
+    cache = DescriptorCache(path)
+    assert cache.count() == 0 and calls["n"] == 3
+    cache.close()
+    calls["n"] = 0
+    monkeypatch.setattr(DescriptorCache, "_connect", locked_for(10 ** 6))
+    with pytest.raises(DataError, match="stayed locked by another process .*--no-cache"):
+        DescriptorCache(path)
+    assert path.exists() and not list(tmp_path.glob("descriptors.sqlite.corrupt-*"))

@@ -64,7 +64,9 @@ def test_a_record_of_another_dataset_is_refused_before_its_model_is_trained(tmp_
     for kept in sorted(models.rglob("*"), reverse=True):
         kept.unlink() if kept.is_file() else kept.rmdir()
     lines.clear()
-    with pytest.raises(RecordError, match="other inputs .*dataset.fingerprint"):
+    with pytest.raises(RecordError, match=r"other inputs \(another --data store: the record's is "
+                                          r"store \(fingerprint 0{32}\), this run's store "
+                                          r"\(fingerprint [0-9a-f]{32}\)"):
         run(options(data, tmp_path, lines))
     assert not any("training it" in line for line in lines)
     assert not models.exists() or not any(models.rglob("model.pth"))
