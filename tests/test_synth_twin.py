@@ -227,6 +227,32 @@ def test_same_seed_same_scans_other_seed_other_scans(tempo_twin, tmp_path):
     assert other.fingerprint != base.fingerprint
 
 
+@pytest.mark.integration
+def test_one_sensors_build_writes_the_same_scans_as_the_whole_build(tempo_twin, tmp_path):
+    from vinebench.synth import generate
+
+    _, whole, _ = tempo_twin
+    feb = whole.table[whole.table["campaign"] == "2023-02-21"]
+    for sensor in ("livox", "velodyne"):
+        alone = generate("tempo-vine", tmp_path / sensor, "tiny", 0, quiet=True, only=(0,),
+                         workers=1, sensors=(sensor,))
+        assert set(alone.table["sensor"]) == {sensor}
+        mine = feb[feb["sensor"] == sensor].reset_index(drop=True)
+        assert len(mine) > 20 and mine.equals(alone.table.reset_index(drop=True))
+        bag = next((tmp_path / sensor / "bags").rglob("metadata.yaml")).read_text()
+        assert ("/livox/lidar" in bag) == (sensor == "livox")
+        assert ("/velodyne/velodyne_points" in bag) == (sensor == "velodyne")
+
+
+def test_a_build_of_a_sensor_the_dataset_lacks_is_refused(tmp_path):
+    from vinebench.synth import generate
+
+    with pytest.raises(VinebenchError, match="has no sensor ouster: use one or more of velodyne, livox"):
+        generate("tempo-vine", tmp_path / "out", "tiny", 0, quiet=True, only=(0,),
+                 sensors=("ouster",))
+    assert not (tmp_path / "out").exists()
+
+
 def test_generate_refuses_a_non_empty_out_and_cleans_up_on_failure(tmp_path, monkeypatch):
     from vinebench.synth import build
 

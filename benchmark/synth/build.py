@@ -42,6 +42,17 @@ def _check(dataset: str) -> None:
         raise DataError(f"no synthetic twin of dataset {dataset!r}: use one of {', '.join(DATASETS)}")
 
 
+def _sensors(dataset: str, sensors: tuple[str, ...] | None) -> tuple[str, ...]:
+    """The sensors a build writes: `sensors`, in the dataset's order, or all the dataset's."""
+    if sensors is None:
+        return SENSORS[dataset]
+    unknown = sorted(set(sensors) - set(SENSORS[dataset]))
+    if unknown or not sensors:
+        raise DataError(f"the {dataset} twin has no sensor {', '.join(unknown) or '(none given)'}: "
+                        f"use one or more of {', '.join(SENSORS[dataset])}")
+    return tuple(s for s in SENSORS[dataset] if s in sensors)
+
+
 def _workers(requested: int | None) -> int:
     if requested is not None:
         return max(int(requested), 1)
@@ -68,24 +79,27 @@ def _worker_init() -> None:
 
 
 def simulate_campaigns(dataset: str, root: Path, preset: Preset, seed: int = 0,
-                       workers: int | None = None, only: tuple[int, ...] | None = None
+                       workers: int | None = None, only: tuple[int, ...] | None = None,
+                       sensors: tuple[str, ...] | None = None
                        ) -> Iterator[tuple[int, list[dict]]]:
     """Write the bags of every campaign of the twin (or of the campaign indices `only`) under
-    `root`, in worker processes; yields (campaign index, what each of its runs wrote) as each
-    campaign is done."""
+    `root`, with the frames of `sensors` (all the dataset's by default), in worker processes;
+    yields (campaign index, what each of its runs wrote) as each campaign is done."""
     from vinebench.synth.recorder import write_campaign
 
     _check(dataset)
+    sensors = _sensors(dataset, sensors)
     todo = [c.index for c in campaigns(dataset, seed) if only is None or c.index in only]
     n = min(_workers(workers), len(todo))
     if n <= 1:
         for i in todo:
-            yield i, [asdict(r) for r in write_campaign(dataset, i, preset, seed, str(root), 0)]
+            yield i, [asdict(r) for r in write_campaign(dataset, i, preset, seed, str(root), 0,
+                                                        sensors)]
         return
     # Each worker uses one Embree thread; campaigns are independent tasks.
     pool = ProcessPoolExecutor(n, mp_context=_mp_context(), initializer=_worker_init)
     try:
-        futures = {pool.submit(write_campaign, dataset, i, preset, seed, str(root), 1): i
+        futures = {pool.submit(write_campaign, dataset, i, preset, seed, str(root), 1, sensors): i
                    for i in todo}
         for fut in as_completed(futures):
             yield futures[fut], [asdict(r) for r in fut.result()]
@@ -157,8 +171,9 @@ def source_info(dataset: str, p: Preset, seed: int) -> dict:
 
 def build(dataset: str, out: Path, p: Preset, seed: int = 0, *,
           workers: int | None = None, quiet: bool = False, keep_bags: bool = True,
-          only: tuple[int, ...] | None = None) -> dict:
-    """Write bags under out/bags and ingest them into out/store (out must be new or empty).
+          only: tuple[int, ...] | None = None, sensors: tuple[str, ...] | None = None) -> dict:
+    """Write bags under out/bags and ingest them into out/store (out must be new or empty), with
+    the scans of `sensors` (all the dataset's by default).
 
     Campaigns are simulated in worker processes; each finished campaign is ingested here while
     the others are still simulated (and its bags deleted at once unless `keep_bags`). Not atomic
@@ -174,7 +189,7 @@ def build(dataset: str, out: Path, p: Preset, seed: int = 0, *,
     n = len(only) if only is not None else len(campaigns(dataset, seed))
     with progress_bar(n, f"simulating and ingesting {dataset} ({p.name})", quiet,
                       unit="campaign") as adv:
-        for _, batch in simulate_campaigns(dataset, bag_root, p, seed, workers, only):
+        for _, batch in simulate_campaigns(dataset, bag_root, p, seed, workers, only, sensors):
             t1 = time.perf_counter()
             reports += ingest_bags(dataset, bag_root, out / "store", batch, p, quiet=True)
             ingest_s += time.perf_counter() - t1
@@ -207,15 +222,16 @@ def build(dataset: str, out: Path, p: Preset, seed: int = 0, *,
 
 def generate(dataset: str, out: Path | str, preset: Preset | str = "default", seed: int = 0, *,
              workers: int | None = None, quiet: bool = False, keep_bags: bool = True,
-             only: tuple[int, ...] | None = None) -> DatasetStore:
+             only: tuple[int, ...] | None = None,
+             sensors: tuple[str, ...] | None = None) -> DatasetStore:
     """`vinebench data synth`: the twin's bags and store under `out`, all or nothing (`only`:
-    just these campaign indices, for tests)."""
+    just these campaign indices, for tests; `sensors`: just these sensors' scans)."""
     _check(dataset)
     p = get_preset(preset)
     out = Path(out)
     with new_folder(out, f".{out.name}.synth-", "--out") as tmp:
         build(dataset, tmp, p, seed, workers=workers, quiet=quiet, keep_bags=keep_bags,
-              only=only)
+              only=only, sensors=sensors)
     return DatasetStore.open(out / "store")
 
 

@@ -185,11 +185,15 @@ def encode_navsatfix(stamp_ns: int, status: int, lat: float, lon: float, alt: fl
     return head + struct.pack("<3d9dB", lat, lon, alt, *c, 2)
 
 
-def write_run(w: World, scene: Scene, run: RunSpec, p: Preset, seed: int, root: Path) -> RunWritten:
+def write_run(w: World, scene: Scene, run: RunSpec, p: Preset, seed: int, root: Path,
+              sensors: tuple[str, ...] | None = None) -> RunWritten:
+    """Write the run's bag: its fixes and the frames of `sensors` (all the dataset's by default).
+    Each sensor's frames come from its own random streams, so they are the same whichever other
+    sensors are written with them."""
     t_start = time.perf_counter()
     traj = trajectory_of(w, run, seed)
     fixes = simulate_fixes(w, traj, run, seed)
-    sensors = SENSORS[run.dataset]
+    sensors = SENSORS[run.dataset] if sensors is None else sensors
     base = [seed, w.utm_zone, 30, run.campaign_index, run.seed_key]
     events: list[tuple[float, int, str, int, float]] = []  # (receive time, order, kind, k, stamp)
     models: dict[str, Lidar] = {}
@@ -238,11 +242,12 @@ def write_run(w: World, scene: Scene, run: RunSpec, p: Preset, seed: int, root: 
 
 
 def write_campaign(dataset: str, index: int, p: Preset, seed: int, root: str,
-                   nthreads: int = 0) -> list[RunWritten]:
-    """Write the bags of every run of campaign `index` under `root` (a worker's task)."""
+                   nthreads: int = 0, sensors: tuple[str, ...] | None = None) -> list[RunWritten]:
+    """Write the bags of every run of campaign `index` under `root` (a worker's task), with the
+    frames of `sensors` (all the dataset's by default)."""
     spec = campaigns(dataset, seed)[index]
     w, scene = campaign_scene(dataset, index, seed, nthreads)
-    return [write_run(w, scene, run, p, seed, Path(root)) for run in spec.runs]
+    return [write_run(w, scene, run, p, seed, Path(root), sensors) for run in spec.runs]
 
 
 def sensor_pose_at(w: World, run: RunSpec, seed: int, sensor: str, t: float):
