@@ -113,7 +113,8 @@ def test_the_report_draws_the_figures_and_is_the_same_twice(scored, tmp_path):
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     text = (tmp_path / "a" / "report.md").read_text()
-    assert f"## Top-1 outcomes on {PROTOCOL}" in text and f"## Strata on {PROTOCOL}" in text
+    assert "## Top-1 outcomes, TEMPO-VINE Livox, zones" in text
+    assert "## Strata, TEMPO-VINE Livox, zones" in text
     # without the store there is no map, and the rest stays
     results_dir = tmp_path / "moved"
     rec = results.load(next(folder.rglob("scan_context.json")))

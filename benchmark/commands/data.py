@@ -88,9 +88,20 @@ def _add_verify(commands) -> None:
     p.set_defaults(func=run_verify)
 
 
-def _add_realism(commands) -> None:
+def _add_store_or_twin(p, verb: str) -> None:
+    """STORE, or --preset P [--dataset D] [--seed N] for the cached twins of a preset."""
     from vinebench.sites import DATASETS
 
+    p.add_argument("store", nargs="?", type=Path, metavar="STORE", help="a dataset store folder")
+    p.add_argument("--preset", default=None, metavar="P",
+                   help=f"{verb} the cached synthetic twin of preset P instead of a STORE")
+    p.add_argument("--dataset", choices=DATASETS, default=None,
+                   help="with --preset: only this dataset's twin (default: both)")
+    p.add_argument("--seed", type=seed_int, default=0, help="with --preset: the twin's seed "
+                   "(default: %(default)s)")
+
+
+def _add_realism(commands) -> None:
     p = commands.add_parser(
         "realism", help="realism statistics of a store or twin, per month and sensor",
         description="For the first campaign of each month: the share of returns beyond 10 m off "
@@ -101,13 +112,7 @@ def _add_realism(commands) -> None:
         epilog="Give STORE, or --preset P for the cached twin of that preset (both datasets "
                "unless --dataset). Only scans heading along the rows are used where the row "
                "axis is known: a twin's own rows, or --row-bearing for a real store.")
-    p.add_argument("store", nargs="?", type=Path, metavar="STORE", help="a dataset store folder")
-    p.add_argument("--preset", default=None, metavar="P",
-                   help="measure the cached synthetic twin of preset P instead of a STORE")
-    p.add_argument("--dataset", choices=DATASETS, default=None,
-                   help="with --preset: only this dataset's twin (default: both)")
-    p.add_argument("--seed", type=seed_int, default=0, help="with --preset: the twin's seed "
-                   "(default: %(default)s)")
+    _add_store_or_twin(p, "measure")
     p.add_argument("--every", type=int, default=2, metavar="N",
                    help="measure every N-th selected scan of each run (default: %(default)s)")
     p.add_argument("--max-scans", type=int, default=None, metavar="N",
@@ -126,8 +131,6 @@ def _add_realism(commands) -> None:
 
 
 def _add_rows(commands) -> None:
-    from vinebench.sites import DATASETS
-
     p = commands.add_parser(
         "rows", help="passes, inter-rows and headland share per run, from the trajectory",
         description="Label every scan of a store from its runs' trajectories alone (straight "
@@ -137,13 +140,7 @@ def _add_rows(commands) -> None:
                     "are cached by the store's fingerprint; the evaluation reads them.",
         epilog="Give STORE, or --preset P for the cached twins of that preset (both datasets "
                "unless --dataset); a twin's labels are also checked against its own layout.")
-    p.add_argument("store", nargs="?", type=Path, metavar="STORE", help="a dataset store folder")
-    p.add_argument("--preset", default=None, metavar="P",
-                   help="label the cached synthetic twin of preset P instead of a STORE")
-    p.add_argument("--dataset", choices=DATASETS, default=None,
-                   help="with --preset: only this dataset's twin (default: both)")
-    p.add_argument("--seed", type=int, default=0, help="with --preset: the twin's seed "
-                   "(default: %(default)s)")
+    _add_store_or_twin(p, "label")
     p.add_argument("--json", action="store_true", help="print one JSON document (`stores`: one "
                                                        "entry per store)")
     p.set_defaults(func=run_rows)

@@ -18,6 +18,7 @@ import numpy as np
 from vinebench.eval.outcomes import CLASSES, RADII
 from vinebench.report.figures import Figure, _figure, describe, draw
 from vinebench.report.inputs import Entry, Inputs
+from vinebench.report.style import method_style, protocol_title
 from vinebench.report.tables import Column, Table
 
 OUTCOME_COLOURS = {"correct": "#1a9850", "adjacent_row": "#fdae61", "same_row_far": "#74add1",
@@ -58,7 +59,7 @@ def _outcomes(protocol: str, entries: Sequence[Entry]) -> Table:
             Column("pr_auc", "PR AUC", "number"), Column("r100p", "R@100%P", "number"),
             Column("mrr", "MRR", "number"), Column("mrr_found", "MRR found", "number"),
             Column("headland", "headland queries", "count"), Column("notes", "notes")]
-    table = Table(f"vineyard-outcomes-{protocol}", f"Top-1 outcomes on {protocol}", cols, notes=[
+    table = Table(f"vineyard-outcomes-{protocol}", f"Top-1 outcomes, {protocol_title(protocol)}", cols, notes=[
         "correct: within the positive radius and in the query's inter-row; adjacent row: within "
         "the radius, another inter-row; same row far: the query's inter-row beyond the radius; "
         "far: neither (percent of the evaluated queries, so correct + adjacent row = R@1 and "
@@ -95,7 +96,7 @@ def _radius(protocol: str, entries: Sequence[Entry]) -> Table:
     for r in RADII:
         cols += [Column(f"r1_{r:g}", f"R@1 {r:g} m", "number"),
                  Column(f"row_{r:g}", f"row R@1 {r:g} m", "number")]
-    table = Table(f"vineyard-radius-{protocol}", f"Recall@1 by positive radius on {protocol}",
+    table = Table(f"vineyard-radius-{protocol}", f"Recall@1 by positive radius, {protocol_title(protocol)}",
                   cols, notes=["From the same top-1 retrieval; at each radius a query counts when "
                                "a database scan lies within it."])
     for entry in entries:
@@ -113,7 +114,7 @@ def _strata(protocol: str, entries: Sequence[Entry]) -> Table:
     cols = [Column("record", "record"), Column("method", "method"), Column("stratum", "stratum"),
             Column("r1", "R@1", "number"), Column("r1pct", "R@1%", "number"),
             Column("row_r1", "row R@1", "number"), Column("queries", "queries", "count")]
-    table = Table(f"vineyard-strata-{protocol}", f"Strata on {protocol}", cols, notes=[
+    table = Table(f"vineyard-strata-{protocol}", f"Strata, {protocol_title(protocol)}", cols, notes=[
         "direction: the database run passed the query's place the same way (within 45 degrees) or "
         "the reverse way, read from the database scan nearest to the query; place: the query's "
         "row label; campaign: the nearest database scan's campaign against the query's; month gap: "
@@ -139,19 +140,20 @@ def figures(inputs: Inputs) -> dict[str, list[Figure]]:
         scored = [e for e in entries if _has_scores(e)]
         if not scored:
             continue
+        name = protocol_title(protocol)
         group = out.setdefault(f"vineyard-outcomes-{protocol}", [])
-        title = f"Top-1 outcomes on {protocol}"
+        title = f"Top-1 outcomes, {name}"
         group.append(Figure(f"outcomes-{protocol}", title, draw(outcome_bars, title, scored)))
-        title = f"Loop closure: precision-recall on {protocol}"
+        title = f"Loop closure: precision-recall, {name}"
         group.append(Figure(f"pr-{protocol}", title, draw(pr_curves, title, scored)))
         for entry in scored:
             where = failure_positions(entry)
             if where is not None:
-                title = (f"Failure map of {describe(entry)} on {protocol}: each query scan's most "
+                title = (f"Failure map of {describe(entry)}, {name}: each query scan's most "
                          "frequent top-1 outcome")
                 group.append(Figure(f"failures-{protocol}-{entry.spec}-{entry.slug}", title,
                                     draw(failure_map, title, entry, *where)))
-        title = f"Recall@1 by positive radius on {protocol}"
+        title = f"Recall@1 by positive radius, {name}"
         out.setdefault(f"vineyard-radius-{protocol}", []).append(
             Figure(f"radius-{protocol}", title, draw(radius_sweep, title, scored)))
     return out
@@ -179,11 +181,13 @@ def outcome_bars(title: str, entries: Sequence[Entry]):
 def pr_curves(title: str, entries: Sequence[Entry]):
     fig = _figure(6.0, 4.8)
     ax = fig.subplots()
-    for i, entry in enumerate(entries):
+    for entry in entries:
         curve = entry.record.get("loop_closure_curve") or {}
         lc = entry.record.get("loop_closure") or {}
         if curve.get("recall"):
-            ax.plot(curve["recall"], curve["precision"], color=f"C{i % 10}", linewidth=1.4,
+            look = method_style(entry.spec)
+            ax.plot(curve["recall"], curve["precision"], color=look.colour,
+                    linestyle=look.linestyle, linewidth=1.4,
                     label=f"{describe(entry)}: F1max {100 * lc.get('f1max', 0):.1f}")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)
@@ -199,15 +203,16 @@ def radius_sweep(title: str, entries: Sequence[Entry]):
     fig = _figure(6.5, 4.4)
     ax = fig.subplots()
     radii = np.asarray(RADII)
-    for i, entry in enumerate(entries):
+    for entry in entries:
         sweep = entry.record["radius_sweep"]
         r1 = [sweep[f"{r:g}"]["recall_at_1"] for r in RADII]
         row = [sweep[f"{r:g}"]["row_recall_at_1"] for r in RADII]
-        colour = f"C{i % 10}"
-        ax.plot(radii, [np.nan if v is None else v for v in r1], "-o", color=colour, markersize=3,
-                label=f"{describe(entry)} R@1")
-        ax.plot(radii, [np.nan if v is None else v for v in row], "--s", color=colour,
-                markersize=3, label="row-aware")
+        look = method_style(entry.spec)
+        ax.plot(radii, [np.nan if v is None else v for v in r1], color=look.colour,
+                marker=look.marker, linestyle="-", markersize=4, label=f"{describe(entry)} R@1")
+        ax.plot(radii, [np.nan if v is None else v for v in row], color=look.colour,
+                marker=look.marker, linestyle=":", markersize=4, markerfacecolor="none",
+                label="row-aware")
     ax.set_xticks(radii, [f"{r:g}" for r in RADII])
     ax.set_ylim(0, 100)
     ax.set_xlabel("positive radius (m)")
