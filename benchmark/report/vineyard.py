@@ -191,11 +191,7 @@ def pr_curves(title: str, entries: Sequence[Entry]):
                     label=f"{describe(entry)}: F1max {100 * lc.get('f1max', 0):.1f}")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)
-    ax.set_xlabel("recall")
-    ax.set_ylabel("precision")
-    ax.set_title(title)
-    ax.grid(True, color="#e0e0e0", linewidth=0.6)
-    ax.legend(loc="lower left", frameon=True, fontsize=7)
+    _finish(ax, title, "recall", "precision", "lower left")
     return fig
 
 
@@ -215,12 +211,16 @@ def radius_sweep(title: str, entries: Sequence[Entry]):
                 label="row-aware")
     ax.set_xticks(radii, [f"{r:g}" for r in RADII])
     ax.set_ylim(0, 100)
-    ax.set_xlabel("positive radius (m)")
-    ax.set_ylabel("Recall@1 (%)")
+    _finish(ax, title, "positive radius (m)", "Recall@1 (%)", "lower right")
+    return fig
+
+
+def _finish(ax, title: str, xlabel: str, ylabel: str, legend: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, color="#e0e0e0", linewidth=0.6)
-    ax.legend(loc="lower right", frameon=True, fontsize=7)
-    return fig
+    ax.legend(loc=legend, frameon=True, fontsize=7)
 
 
 def failure_positions(entry: Entry) -> tuple[np.ndarray, np.ndarray, tuple] | None:
