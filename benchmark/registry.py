@@ -8,7 +8,7 @@ Third-party packages add entries through the entry-point groups `vinebench.metho
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib.metadata import entry_points
 from typing import Any
 
@@ -98,25 +98,63 @@ methods = Registry("method", "vinebench.methods", "vinebench.methods.catalogue")
 protocols = Registry("protocol", "vinebench.protocols", "vinebench.protocols.catalogue")
 
 
+@dataclass(frozen=True)
+class ResolvedMethod:
+    """A method spec resolved: its registered `name`, `variant`, `entry` and full `config` (the
+    entry's defaults, updated by the variant's keys and any overrides)."""
+
+    spec: str
+    name: str
+    variant: str | None
+    entry: Any  # vinebench.methods.base.MethodEntry
+    config: dict[str, Any]
+
+    @property
+    def meta(self):
+        return self.entry.meta
+
+    @property
+    def learned(self) -> bool:
+        return self.entry.meta.learned
+
+    def with_config(self, known_only: bool = False, **overrides: Any) -> ResolvedMethod:
+        """The method with config overrides; `known_only` leaves out those the method has no
+        setting for (a handcrafted method has no device), else they are refused."""
+        if known_only:
+            overrides = {k: v for k, v in overrides.items() if k in self.config}
+        return replace(self, config=self.entry.config_for(self.variant, **overrides))
+
+    def training(self) -> dict[str, Any]:
+        """The entry's declared training for this variant: recipe name -> settings."""
+        return self.entry.training_for(self.variant)
+
+    def build(self):
+        """The method, built by the entry's factory from the full config."""
+        return self.entry.factory(dict(self.config))
+
+
+def resolve_method(spec: str, **overrides: Any) -> ResolvedMethod:
+    """'name' or 'name+variant' resolved to its entry and full config, with config overrides;
+    an unknown name, variant or setting is an UnknownNameError that names the closest known."""
+    from vinebench.methods.base import MethodEntry
+
+    name, variant = parse_method_spec(spec)
+    entry = methods.load(name, MethodEntry)
+    return ResolvedMethod(spec, name, variant, entry, entry.config_for(variant, **overrides))
+
+
 def parse_method_spec(spec: str) -> tuple[str, str | None]:
-    """'name' or 'name+variant' -> (name, variant)."""
+    """'name' or 'name+variant' -> (name, variant), whether or not they are registered (a report
+    reads records of methods that may not be installed)."""
     name, plus, variant = spec.partition("+")
     if plus and not variant:
         raise UnknownNameError(f"method {spec!r} names no variant after '+'")
     return name, (variant or None)
 
 
-def method_entry(name: str):
-    """The MethodEntry registered under `name`."""
-    from vinebench.methods.base import MethodEntry
-
-    return methods.load(name, MethodEntry)
-
-
 def build_method(spec: str, **overrides: Any):
-    """Build the method named by 'name' or 'name+variant', with optional config overrides."""
-    name, variant = parse_method_spec(spec)
-    return method_entry(name).build(variant, **overrides)
+    """The method named by 'name' or 'name+variant', built with optional config overrides."""
+    return resolve_method(spec, **overrides).build()
 
 
 def protocol(name: str):

@@ -30,7 +30,7 @@ from vinebench.paths import portable_name, writable_cache_dir
 from vinebench.progress import progress_bar
 from vinebench.protocols.base import Protocol
 from vinebench.provenance import provenance
-from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
+from vinebench.registry import ResolvedMethod, protocol as get_protocol, resolve_method
 from vinebench.results import OVERWRITE_MODES
 from vinebench.synth.presets import PRESETS, Preset
 
@@ -148,11 +148,7 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
 class Cell:
     """What a run's names resolve to."""
 
-    name: str
-    variant: str | None
-    spec: str
-    entry: MethodEntry
-    config: dict
+    method: ResolvedMethod
     protocol: Protocol
 
 
@@ -206,28 +202,28 @@ def resolve(opts: RunOptions) -> Cell:
     for value in (opts.seed, opts.train_seed):
         if value is not None and not 0 <= value <= SEED_MAX:
             raise VinebenchError(f"--seed {value}: give a seed from 0 to {SEED_MAX}")
-    name, variant = parse_method_spec(opts.method)
-    entry = method_entry(name)
+    method = resolve_method(opts.method)
     protocol = get_protocol(opts.protocol)
-    config = entry.config_for(variant, **_device_override(entry, opts.device),
-                              **_descriptor_override(entry, opts))
+    entry = method.entry
+    method = method.with_config(**_device_override(entry, opts.device),
+                                **_descriptor_override(entry, opts))
     if opts.weights is not None:
         if not entry.meta.learned:
-            raise VinebenchError(f"method {name!r} is {entry.meta.kind} and takes no --weights")
+            raise VinebenchError(f"method {method.name!r} is {entry.meta.kind} and takes no --weights")
         check_checkpoint_file(opts.weights)
     _check_training_options(entry, opts)
     check_models_folder(opts)
     check_writable(opts.out, "--out")
     if opts.cache:
         writable_cache_dir()
-    return Cell(name, variant, opts.method, entry, config, protocol)
+    return Cell(method, protocol)
 
 
 def record_tag(cell: Cell, opts: RunOptions) -> str:
     """What a record's file name adds to the method spec so that the records of one cell trained
     otherwise sit side by side: `-seed<S>` for a training seed other than the recipe's, and
     `-epochs<N>` for a training continued to N epochs. Empty for the recipe's own training."""
-    if not cell.entry.meta.learned or opts.weights is not None:
+    if not cell.method.learned or opts.weights is not None:
         return ""
     return tag_of(opts.train_seed, opts.recipe, opts.device,
                   opts.epochs if opts.continued else None)
@@ -289,12 +285,12 @@ def check_training_values(recipe: str = "auto", epochs: int | None = None,
 def build(cell: Cell, opts: RunOptions) -> Method:
     """The seeded method, with its weights loaded when the run gives them."""
     _seed_everything(opts.seed)
-    method = cell.entry.factory(cell.config)
+    method = cell.method.build()
     if isinstance(method, Learned):
         if opts.weights is not None:
             method.load_weights(Path(opts.weights))
         elif not isinstance(method, Trainable) and method.weights_hash is None:
-            raise UntrainableError(f"method {cell.name!r} has no trained weights and vinebench cannot "
+            raise UntrainableError(f"method {cell.method.name!r} has no trained weights and vinebench cannot "
                                  "train it: pass --weights PATH with a checkpoint of the network")
     return method
 
@@ -305,7 +301,7 @@ def training_plan(cell: Cell, method: Method, opts: RunOptions) -> TrainingPlan 
         return None
     from vinebench.train.cells import plan_for
 
-    return plan_for(cell.spec, opts.recipe, method.device.type, opts.epochs, opts.batch_size,
+    return plan_for(cell.method.spec, opts.recipe, method.device.type, opts.epochs, opts.batch_size,
                     opts.train_seed, opts.validation, opts.continued)
 
 
@@ -390,11 +386,11 @@ def record_inputs(cell: Cell, method: Method, store: DatasetStore,
                   trained: Trained | None = None) -> Inputs:
     weights_hash = (trained.weights_hash if trained is not None else
                     (method.weights_hash if isinstance(method, Learned) else None) or "none")
-    meta = cell.entry.meta
+    meta, resolved = cell.method.meta, cell.method
     return Inputs(
-        method={"name": cell.name, "variant": cell.variant, "spec": cell.spec, "family": meta.family,
+        method={"name": resolved.name, "variant": resolved.variant, "spec": resolved.spec, "family": meta.family,
                 "kind": meta.kind, "dim": int(method.meta.dim), "similarity": method.meta.similarity,
-                "params": meta.params, "config": cell.config, "config_hash": config_hash(cell.config),
+                "params": meta.params, "config": resolved.config, "config_hash": config_hash(resolved.config),
                 "weights_hash": weights_hash,
                 **({"descriptors": method.source} if isinstance(method, DescriptorsByScan) else {})},
         protocol={"name": cell.protocol.name, "kind": cell.protocol.kind,

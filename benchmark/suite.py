@@ -11,7 +11,7 @@ from pathlib import Path
 from vinebench.atomic import check_writable
 from vinebench.errors import UnknownNameError, VinebenchError, unknown_name
 from vinebench.progress import progress_bar
-from vinebench.registry import method_entry, parse_method_spec, protocol
+from vinebench.registry import protocol, resolve_method
 from vinebench.shards import Cell, Shard, shard_cells
 from vinebench.synth.presets import PRESETS, Preset
 
@@ -68,13 +68,16 @@ def get_suite(name: str):
 
 def why_missing(spec: str) -> str | None:
     """Why the method of a cell cannot run yet (None when it can)."""
-    name, variant = parse_method_spec(spec)
     try:
-        entry = method_entry(name)
-        entry.config_for(variant)
+        resolve_method(spec)
     except UnknownNameError as exc:
         return str(exc).split(" (")[0]
     return None
+
+
+def learned(spec: str) -> bool:
+    """Whether the method of a cell can run and is learned."""
+    return why_missing(spec) is None and resolve_method(spec).learned
 
 
 def stores_by_dataset(data: list[Path]) -> dict[str, Path]:
@@ -101,7 +104,7 @@ def training_sets_of(stores: dict[str, Path], preset: Preset) -> Callable[[Cell]
 
     def trainings(cell: Cell) -> list[str]:
         spec, proto = cell
-        if why_missing(spec) is not None or not method_entry(parse_method_spec(spec)[0]).meta.learned:
+        if not learned(spec):
             return []
         if proto not in hashes:
             p = protocol(proto)
@@ -136,8 +139,7 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
     check_suite_training(training or {})
     variants = {spec: cell_variants(suite, spec, training)  # refusals before any cell runs
                 for spec in dict.fromkeys(spec for spec, _ in suite.cells())
-                if why_missing(spec) is None
-                and method_entry(parse_method_spec(spec)[0]).meta.learned}
+                if learned(spec)}
     stores = stores_by_dataset(data)
     datasets = {proto: protocol(proto).dataset for proto in suite.protocols}
     cells = suite_cells(name, data, shard, preset)
@@ -206,8 +208,7 @@ def suite_status(name: str, out: Path) -> list[CellState]:
     suite = get_suite(name)
     states = []
     for spec, proto in suite.cells():
-        learned = why_missing(spec) is None and method_entry(parse_method_spec(spec)[0]).meta.learned
-        for variant, fields in (cell_variants(suite, spec, None) if learned else [("", {})]):
+        for variant, fields in (cell_variants(suite, spec, None) if learned(spec) else [("", {})]):
             tag = tag_of(fields.get("train_seed"), "auto", None,
                          fields.get("epochs") if fields.get("continued") else None)
             path = results.record_path(out, protocol(proto).dataset, proto, spec + tag)

@@ -191,13 +191,26 @@ class MethodEntry:
 
     The module that defines an entry must import quickly and without torch, so that listing methods
     stays cheap: import heavy dependencies inside `factory`. `variants` maps a variant name to the
-    config keys it changes; `factory(config)` builds the method for one full config.
+    config keys it changes; `factory(config)` builds the method for one full config
+    (vinebench.registry.resolve_method is what parses a spec and builds it).
+
+    A learned method declares how it trains: `training` maps a recipe name ('paper', 'cpu',
+    'smoke') to its `vinebench.methods.training.TrainSettings`, and `variant_training` maps a
+    variant to the recipes it trains otherwise. Without `cpu` or `smoke` settings a method trains
+    with those recipes' shared schedules (vinebench.train.recipes); a mapping of setting names to
+    values there changes the shared schedule's settings instead of replacing them.
     """
 
     meta: MethodMeta
     factory: Callable[[dict[str, Any]], Method]
     defaults: dict[str, Any] = field(default_factory=dict)
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
+    training: Mapping[str, Any] = field(default_factory=dict)
+    variant_training: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def training_for(self, variant: str | None = None) -> dict[str, Any]:
+        """Recipe name -> the settings this method (or its variant) declares for it."""
+        return {**self.training, **self.variant_training.get(variant or "", {})}
 
     def config_for(self, variant: str | None = None, **overrides: Any) -> dict[str, Any]:
         config = dict(self.defaults)
@@ -213,6 +226,3 @@ class MethodEntry:
                                    f"settings: {', '.join(sorted(config))}")
         config.update(overrides)
         return config
-
-    def build(self, variant: str | None = None, **overrides: Any) -> Method:
-        return self.factory(self.config_for(variant, **overrides))

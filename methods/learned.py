@@ -172,16 +172,13 @@ def build_for_benchmark(spec: str, **overrides: Any) -> Method:
 
     Overrides a method has no setting for are left out (a handcrafted method has no device).
     """
-    from vinebench.registry import method_entry, parse_method_spec
+    from vinebench.registry import resolve_method
 
-    name, variant = parse_method_spec(spec)
-    entry = method_entry(name)
-    known = entry.config_for(variant)
-    method = entry.factory(entry.config_for(variant, **{k: v for k, v in overrides.items()
-                                                         if k in known}))
-    if entry.meta.learned:
+    resolved = resolve_method(spec).with_config(known_only=True, **overrides)
+    method = resolved.build()
+    if resolved.learned:
         if not isinstance(method, LearnedMethod):
-            raise VinebenchError(f"{name!r} is learned and cannot run without its weights; "
+            raise VinebenchError(f"{resolved.name!r} is learned and cannot run without its weights; "
                                  f"benchmarks time vinebench's own learned methods untrained")
         method.allow_untrained = True
     return method

@@ -13,10 +13,14 @@ does not import torch.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from vinebench.methods.base import MethodMeta
+from vinebench.methods.pointnetvlad import PAPER_TRAINING as POINTNETVLAD_TRAINING
 from vinebench.methods.pointnetvlad import PointNetMethod, point_entry
+from vinebench.methods.training import QuadrupletSettings
 
 
 class LPDNetMethod(PointNetMethod):
@@ -36,5 +40,13 @@ META = MethodMeta(
                 "k=20 graphs, NetVLAD, FC 256, gating, L2; 4,096 points",
 )
 
+# The code (train_lpdnet.py) trains as PointNetVLAD's does, on batches of one tuple with 14
+# negatives. The reduced recipes keep PointNetVLAD's tuples in smaller chunks: the graph blocks
+# hold (clouds, 128, points, 20) edge features, about 14 GB for a chunk of 22 clouds of 4,096
+# points on the CPU.
+_TUPLES = replace(QuadrupletSettings(), negatives=14)
+PAPER_TRAINING = replace(POINTNETVLAD_TRAINING, batch_size=_TUPLES.size, chunk=_TUPLES.size,
+                         quadruplets=_TUPLES)
 
-ENTRY = point_entry(META, LPDNetMethod)
+ENTRY = point_entry(META, LPDNetMethod, {"paper": PAPER_TRAINING, "cpu": {"chunk": 4},
+                                         "smoke": {"chunk": 4}})

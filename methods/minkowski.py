@@ -26,9 +26,10 @@ import numpy as np
 from vinebench.errors import VinebenchError
 from vinebench.methods.base import MethodEntry, MethodMeta, Progress
 from vinebench.methods.learned import LearnedMethod, UntrainedError, WeightsError
+from vinebench.methods.training import Schedule, TrainSettings
 
 if TYPE_CHECKING:
-    from vinebench.train.losses import LossOptions
+    from vinebench.methods.training import LossOptions
 
 __all__ = ["SparseNetMethod", "UntrainedError", "WeightsError", "build", "ENTRIES"]
 
@@ -189,13 +190,13 @@ def build(spec: str, config: Mapping[str, Any] | None = None, *, allow_untrained
     allow_untrained=True lets embed() run on the initial (seeded random) weights: benchmarks use it
     to time networks without checkpoints. `vinebench run` never passes it.
     """
-    name, _, variant = spec.partition("+")
-    if name not in ENTRIES:
-        raise VinebenchError(f"{name!r} is not one of the Minkowski-family methods "
+    from vinebench.registry import resolve_method
+
+    resolved = resolve_method(spec, **{**dict(config or {}), **overrides})
+    if resolved.name not in ENTRIES:
+        raise VinebenchError(f"{resolved.name!r} is not one of the Minkowski-family methods "
                              f"({', '.join(sorted(ENTRIES))})")
-    entry = ENTRIES[name]
-    full = entry.config_for(variant or None, **{**dict(config or {}), **overrides})
-    return SparseNetMethod(entry.meta, full, allow_untrained=allow_untrained)
+    return SparseNetMethod(resolved.meta, resolved.config, allow_untrained=allow_untrained)
 
 
 _RAW = {"raw": {"normalise": False}}  # ablation: metres, no centroid / scale normalisation
@@ -250,19 +251,37 @@ def _factory(meta: MethodMeta):
     return factory
 
 
-def _entry(meta: MethodMeta, network: dict[str, Any], variants: dict[str, dict[str, Any]]) -> MethodEntry:
+# The published training. MinkUNeXt-VINE (and its variants): the seed's, batch 2048 in chunks of 4,
+# 200 epochs, Adam lr 1e-3, weight decay 1e-4, MultiStepLR [75, 150] x 0.1. MinkUNeXt: its own
+# code's (400 epochs, milestones [250, 350]), except its ablation variants (design*, dim*), which
+# the seed trained with its 200-epoch schedule. MinkLoc3Dv2: its baseline config (batch 2048 in
+# chunks of 128, 400 epochs, milestones [250, 350]).
+_ADAM = {"lr": 1e-3, "weight_decay": 1e-4}
+SEED_TRAINING = TrainSettings(epochs=200, batch_size=2048, chunk=4,
+                              schedule=Schedule("multistep", (75, 150), 0.1), **_ADAM)
+MINKUNEXT_TRAINING = TrainSettings(epochs=400, batch_size=2048, chunk=4,
+                                   schedule=Schedule("multistep", (250, 350), 0.1), **_ADAM)
+MINKLOC3DV2_TRAINING = replace(MINKUNEXT_TRAINING, chunk=128)
+_ABLATIONS = (*(f"design{i}" for i in range(1, 5)), *(f"dim{d}" for d in (256, 192, 128, 64, 32, 16)))
+
+
+def _entry(meta: MethodMeta, network: dict[str, Any], variants: dict[str, dict[str, Any]],
+           paper: TrainSettings, variant_paper: tuple[str, ...] = ()) -> MethodEntry:
     defaults = {**RUNTIME, **PREPROCESSING, **network}
-    return MethodEntry(meta=meta, factory=_factory(meta), defaults=defaults, variants=variants)
+    return MethodEntry(meta=meta, factory=_factory(meta), defaults=defaults, variants=variants,
+                       training={"paper": paper},
+                       variant_training={v: {"paper": SEED_TRAINING} for v in variant_paper})
 
 
 MINKUNEXT = _entry(MINKUNEXT_META, {"dim": 512, "descriptor": "global", "loss": "tsap",
                                     "second_descriptor": None, "nested_dims": None},
-                   MINKUNEXT_VARIANTS)
+                   MINKUNEXT_VARIANTS, MINKUNEXT_TRAINING, _ABLATIONS)
 MINKUNEXT_VINE = _entry(MINKUNEXT_VINE_META, {"dim": 192, "descriptor": "intermediate",
                                               "loss": "matryoshka", "second_descriptor": None,
                                               "nested_dims": [64, 128, 192]},
-                        MINKUNEXT_VINE_VARIANTS)
+                        MINKUNEXT_VINE_VARIANTS, SEED_TRAINING)
 MINKLOC3DV2 = _entry(MINKLOC3DV2_META, {"dim": 256, "descriptor": "global", "loss": "tsap",
-                                        "second_descriptor": None, "nested_dims": None}, dict(_RAW))
+                                        "second_descriptor": None, "nested_dims": None}, dict(_RAW),
+                     MINKLOC3DV2_TRAINING)
 
 ENTRIES = {"minkunext": MINKUNEXT, "minkunext_vine": MINKUNEXT_VINE, "minkloc3dv2": MINKLOC3DV2}

@@ -25,6 +25,7 @@ from vinebench.errors import DataError, VinebenchError
 from vinebench.methods.base import MethodEntry, MethodMeta, Progress
 from vinebench.methods.learned import LearnedMethod
 from vinebench.methods.pointsample import PointSampling
+from vinebench.methods.training import QuadrupletSettings, Schedule, TrainSettings
 
 if TYPE_CHECKING:
     import torch
@@ -146,13 +147,23 @@ META = MethodMeta(
 )
 
 
-def point_entry(meta: MethodMeta, method: type[PointNetMethod]) -> MethodEntry:
+# The code's training: batches of 2 tuples of a query, 2 positives, 18 negatives and another
+# negative, 20 epochs, Adam 5e-5 x 0.9 every 5 epochs down to 1e-5, no weight decay, hard
+# negatives mined from cached embeddings.
+_TUPLES = QuadrupletSettings()
+PAPER_TRAINING = TrainSettings(epochs=20, batch_size=2 * _TUPLES.size, chunk=2 * _TUPLES.size,
+                               schedule=Schedule("step", gamma=0.9, every=5, floor=1e-5), lr=5e-5,
+                               weight_decay=0.0, augment=False, quadruplets=_TUPLES)
+
+
+def point_entry(meta: MethodMeta, method: type[PointNetMethod],
+                training: dict[str, Any]) -> MethodEntry:
     """The registry entry of a point network: `method(meta, config)` with the shared defaults."""
     def factory(config: dict[str, Any]) -> PointNetMethod:
         return method(meta, config)
 
     factory.__name__ = f"build_{meta.name}"
-    return MethodEntry(meta=meta, factory=factory, defaults=dict(DEFAULTS))
+    return MethodEntry(meta=meta, factory=factory, defaults=dict(DEFAULTS), training=training)
 
 
-ENTRY = point_entry(META, PointNetMethod)
+ENTRY = point_entry(META, PointNetMethod, {"paper": PAPER_TRAINING})

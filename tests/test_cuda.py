@@ -132,7 +132,7 @@ def test_a_training_step_on_the_device_gives_the_cpu_loss_and_gradients(name):
     from vinebench.bench.embed import random_scans
     from vinebench.train.augment import batch_augmentations
     from vinebench.train.cells import trainable_method
-    from vinebench.train.losses import LossOptions
+    from vinebench.methods.training import LossOptions
     from vinebench.train.multistage import multistage_step
     from vinebench.train.sampler import chunk_slices
 

@@ -87,11 +87,11 @@ def test_tiny_twin_rankings_are_the_plain_layers_rankings(tiny_twins_cache, monk
 def test_fpfh_input_step_then_descriptor_is_its_embedding(zone_store):
     from vinebench.bench.embed import pick_rows, read_scans
     from vinebench.data.store import DatasetStore
-    from vinebench.methods.fpfh import ENTRY
+    from vinebench.registry import build_method
 
     store = DatasetStore.open(zone_store)
     clouds = read_scans(store, pick_rows(store.table, "livox", 4, "the store"))
-    m = ENTRY.build()
+    m = build_method("fpfh")
     inputs = [m.network_input(c) for c in clouds]
     np.testing.assert_array_equal(m.embed_inputs(inputs), m.embed(clouds))
     assert m.network_input(clouds[0][:5]) is None

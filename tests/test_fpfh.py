@@ -4,7 +4,7 @@ import sys
 import numpy as np
 import pytest
 
-from vinebench.methods.fpfh import ENTRY
+from vinebench.registry import build_method
 
 o3d = pytest.importorskip("open3d")
 
@@ -24,7 +24,7 @@ def sphere(seed: int, n: int = 2000, radius: float = 2.0) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def method():
-    return ENTRY.build()
+    return build_method("fpfh")
 
 
 def test_descriptor_is_a_unit_33_vector(method):
@@ -63,12 +63,12 @@ def test_degenerate_clouds_give_zeros(method):
     assert not out[:4].any()
     assert np.linalg.norm(out[4]) == pytest.approx(1.0, abs=1e-6)
     # The same 9 points pass a lower bar; the 20 isolated ones have features, but all zero.
-    assert np.linalg.norm(ENTRY.build(min_points=5).embed([few])) == pytest.approx(1.0, abs=1e-6)
+    assert np.linalg.norm(build_method("fpfh", min_points=5).embed([few])) == pytest.approx(1.0, abs=1e-6)
 
 
 def test_thread_limit_is_restored(method):
     before = o3d.utility.get_max_threads()
-    ENTRY.build(threads=1).embed([plane(11, n=200)])
+    build_method("fpfh", threads=1).embed([plane(11, n=200)])
     assert o3d.utility.get_max_threads() == before
 
 

@@ -11,7 +11,7 @@ from vinebench.methods.lpd_features import (EIGEN_FLOOR, FEATURES, K_RANGE, cova
                                             dimensionality, entropy, local_features, lpd_input,
                                             neighbours, normalise)
 from vinebench.methods.pointnet_nets import build_network, edge_conv, gather_neighbours, knn
-from vinebench.registry import build_method, method_entry
+from vinebench.registry import build_method, resolve_method
 
 F = {name: i for i, name in enumerate(FEATURES)}
 
@@ -169,7 +169,7 @@ def net():
 
 def test_parameter_count_is_the_originals(net):
     n = sum(p.numel() for p in net.parameters())
-    assert n == 19_806_281 == method_entry("lpdnet").meta.params
+    assert n == 19_806_281 == resolve_method("lpdnet").entry.meta.params
 
 
 def test_parameter_names_follow_pointnetvlad_and_the_original_layers(net):

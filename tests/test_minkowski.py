@@ -14,7 +14,7 @@ from vinebench.errors import VinebenchError
 from vinebench.hashing import file_hash
 from vinebench.methods import minkowski
 from vinebench.methods.minkowski_nets import build_network, count_parameters
-from vinebench.registry import build_method, method_entry
+from vinebench.registry import build_method, resolve_method
 
 EXACT = {"minkunext": 43_477_473, "minkunext_vine": 27_855_841}
 
@@ -47,20 +47,20 @@ def trained(name: str, seed: int = 1) -> minkowski.SparseNetMethod:
 def test_parameter_counts_are_the_seed_networks(networks):
     for name, count in EXACT.items():
         assert count_parameters(networks[name]) == count
-        assert method_entry(name).meta.params == count
+        assert resolve_method(name).entry.meta.params == count
     n = count_parameters(networks["minkloc3dv2"])
     assert abs(n - 2_663_567) <= 0.001 * 2_663_567
-    assert method_entry("minkloc3dv2").meta.params == n
+    assert resolve_method("minkloc3dv2").entry.meta.params == n
 
 
 def test_metadata_of_the_entries():
-    vine = method_entry("minkunext_vine").meta
+    vine = resolve_method("minkunext_vine").entry.meta
     assert (vine.dim, vine.nested_dims, vine.similarity, vine.learned) == (192, (64, 128, 192),
                                                                           "euclidean", True)
-    assert method_entry("minkunext").meta.dim == 512
-    assert method_entry("minkloc3dv2").meta.dim == 256
+    assert resolve_method("minkunext").entry.meta.dim == 512
+    assert resolve_method("minkloc3dv2").entry.meta.dim == 256
     for name in ("minkunext", "minkunext_vine", "minkloc3dv2"):
-        assert method_entry(name).defaults["device"] == "auto"
+        assert resolve_method(name).entry.defaults["device"] == "auto"
 
 
 def test_parameter_names_and_shapes_follow_the_seed(networks):
@@ -89,8 +89,8 @@ def test_parameter_names_and_shapes_follow_the_seed(networks):
 def test_listing_methods_does_not_import_torch():
     code = ("import sys\n"
             "from vinebench.commands.listing import method_rows\n"
-            "from vinebench.registry import method_entry\n"
-            "for n in ('minkunext', 'minkunext_vine', 'minkloc3dv2'): method_entry(n)\n"
+            "from vinebench.registry import resolve_method\n"
+            "for n in ('minkunext', 'minkunext_vine', 'minkloc3dv2'): resolve_method(n).entry\n"
             "assert 'torch' not in sys.modules, 'torch was imported'\n")
     subprocess.run([sys.executable, "-c", code], check=True)
 

@@ -20,7 +20,7 @@ from vinebench.methods.learned import build_for_benchmark
 from vinebench.methods.lpd_features import lpd_input
 from vinebench.methods.pointnet_nets import NetVLADLoupe, TNet, build_network
 from vinebench.methods.quadruplet import lazy_quadruplet
-from vinebench.registry import build_method, method_entry
+from vinebench.registry import build_method, resolve_method
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
@@ -46,7 +46,7 @@ def trained(name: str, seed: int = 1, **overrides):
 # ---- the network -------------------------------------------------------------------------------
 def test_parameter_count_is_the_ports_within_a_tenth_of_a_percent_of_the_original(net):
     n = sum(p.numel() for p in net.parameters())
-    assert n == 19_779_145 == method_entry("pointnetvlad").meta.params
+    assert n == 19_779_145 == resolve_method("pointnetvlad").entry.meta.params
     # the port moves BatchNorm from the T-Nets (-7,936) to the shared MLP (+2,688)
     assert n == PAPER - 7_936 + 2_688 and abs(n - PAPER) <= 0.001 * PAPER
 
@@ -117,7 +117,7 @@ def test_descriptors_are_unit_length_and_ignore_the_point_order(name):
 # ---- both methods ------------------------------------------------------------------------------
 def test_entries_describe_learned_euclidean_256_dimensional_point_methods():
     for name in POINT_NETS:
-        entry = method_entry(name)
+        entry = resolve_method(name).entry
         meta = entry.meta
         assert (meta.learned, meta.dim, meta.similarity, meta.input_kind) == (True, 256, "euclidean",
                                                                               "points4096")
@@ -128,8 +128,8 @@ def test_entries_describe_learned_euclidean_256_dimensional_point_methods():
 
 def test_listing_the_point_methods_does_not_import_torch():
     code = ("import sys\n"
-            "from vinebench.registry import method_entry\n"
-            "for n in ('pointnetvlad', 'lpdnet'): method_entry(n)\n"
+            "from vinebench.registry import resolve_method\n"
+            "for n in ('pointnetvlad', 'lpdnet'): resolve_method(n).entry\n"
             "assert 'torch' not in sys.modules, 'torch was imported'\n")
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -168,7 +168,7 @@ def test_checkpoints_round_trip_and_a_misfit_is_named(name, tmp_path):
         m.load_weights(tmp_path / "bad.pth")
     assert "\n" not in str(info.value) and m.weights_hash is None
     other = "lpdnet" if name == "pointnetvlad" else "pointnetvlad"
-    torch.save(method_entry(other).build(device="cpu").state_dict(), tmp_path / "other.pth")
+    torch.save(build_method(other, device="cpu").state_dict(), tmp_path / "other.pth")
     with pytest.raises(VinebenchError, match=f"does not fit {name}: .*parameter 'point_net\\."):
         m.load_weights(tmp_path / "other.pth")
 

@@ -5,8 +5,8 @@ import pytest
 
 from vinebench.errors import VinebenchError
 from vinebench.methods.base import Method, MethodMeta, Reranking
-from vinebench.methods.scan_context import (ENTRY, ring_key, scan_context, shift_distances,
-                                            voxel_downsample)
+from vinebench.methods.scan_context import ring_key, scan_context, shift_distances, voxel_downsample
+from vinebench.registry import build_method
 
 RING_M, SECTOR_DEG = 3.0, 6.0  # default 60 m / 20 rings, 360 / 60 sectors
 
@@ -124,7 +124,7 @@ def test_ring_keys():
         ring_key(m, "median")
     c = cell_cloud(random_cells(0))
     for kind in ("mean", "occupancy"):
-        d = ENTRY.build("shift", ring_key=kind).embed([c])[0]
+        d = build_method("scan_context+shift", ring_key=kind).embed([c])[0]
         np.testing.assert_allclose(d[:20], ring_key(d[20:].reshape(20, 60), kind), rtol=1e-6)
 
 
@@ -139,12 +139,12 @@ def test_shift_distance_is_zero_against_a_turned_copy():
 
 def test_shift_variant_ranks_the_turned_copy_first():
     cells = random_cells(2)
-    method = ENTRY.build("shift")
+    method = build_method("scan_context+shift")
     db_clouds = [cell_cloud(random_cells(5)), cell_cloud(cells, turn=23), cell_cloud(random_cells(6))]
     db, query = method.embed(db_clouds), method.embed([cell_cloud(cells)])
     assert method.rank(db, query, 3)[0, 0] == 1
     # Plain cosine of the flattened grid does not see through the turn.
-    flat_db, flat_q = ENTRY.build().embed(db_clouds), ENTRY.build().embed([cell_cloud(cells)])[0]
+    flat_db, flat_q = build_method("scan_context").embed(db_clouds), build_method("scan_context").embed([cell_cloud(cells)])[0]
     cos = (flat_db @ flat_q) / np.linalg.norm(flat_db, axis=1) / np.linalg.norm(flat_q)
     assert cos[1] < 0.5
 
@@ -165,7 +165,7 @@ def test_shift_distance_matches_the_definition():
 def test_rank_orders_by_shift_distance_with_ties_by_index():
     rng = np.random.default_rng(5)
     rings, sectors = 3, 7
-    method = ENTRY.build("shift", rings=rings, sectors=sectors)
+    method = build_method("scan_context+shift", rings=rings, sectors=sectors)
     mats = rng.uniform(0, 3, (9, rings, sectors)) * (rng.random((9, rings, sectors)) < 0.6)
     mats[6] = mats[2]  # a tie: the lower index comes first
     desc = np.concatenate([mats.mean(axis=2), mats.reshape(9, -1)], axis=1).astype(np.float32)
@@ -179,7 +179,7 @@ def test_rank_orders_by_shift_distance_with_ties_by_index():
         assert row.tolist() == expected
     assert got[1, :2].tolist() == [2, 6]
     # Few candidates: the k asked for still come back, from the ring-key neighbours.
-    few = ENTRY.build("shift", rings=rings, sectors=sectors, candidates=2)
+    few = build_method("scan_context+shift", rings=rings, sectors=sectors, candidates=2)
     assert few.rank(db, queries, 4).shape == (2, 4)
     assert method.rank(db, queries, 50).shape == (2, 8)
     assert method.rank(db, queries[:0], 5).shape == (0, 5)
@@ -192,7 +192,7 @@ def test_dims_dtype_determinism_and_progress():
     clouds.append(np.random.default_rng(9).uniform(-70, 70, (2000, 4)).astype(np.float32))
     calls: list[int] = []
     for variant, dim in ((None, 1200), ("shift", 1220)):
-        method = ENTRY.build(variant)
+        method = build_method(f"scan_context+{variant}" if variant else "scan_context")
         assert isinstance(method, Method) and isinstance(method.meta, MethodMeta)
         assert isinstance(method, Reranking) == (variant == "shift")
         assert method.meta.dim == dim
@@ -201,7 +201,7 @@ def test_dims_dtype_determinism_and_progress():
         np.testing.assert_array_equal(out, method.embed(clouds))
         assert (out >= 0).all() and out[:, -1200:].any(axis=1).all()
     assert calls == [1] * 8
-    assert ENTRY.meta.dim == 1200
-    assert ENTRY.build(rings=10, sectors=30).meta.dim == 300
-    assert ENTRY.build("shift", rings=10, sectors=30).meta.dim == 310
-    assert ENTRY.build().embed([]).shape == (0, 1200)
+    assert build_method("scan_context").meta.dim == 1200
+    assert build_method("scan_context", rings=10, sectors=30).meta.dim == 300
+    assert build_method("scan_context+shift", rings=10, sectors=30).meta.dim == 310
+    assert build_method("scan_context").embed([]).shape == (0, 1200)

@@ -13,7 +13,7 @@ from vinebench.errors import VinebenchError
 from vinebench.methods.minkowski_nets import MinkUNeXt, MinkUNeXtVINE, build_network, count_parameters
 from vinebench.nn import Convolution, kaiming_normal_
 from vinebench.protocols.suites import SUITES
-from vinebench.registry import build_method, method_entry, parse_method_spec
+from vinebench.registry import build_method, parse_method_spec, resolve_method
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
@@ -54,7 +54,7 @@ def test_network_init_gives_1x1_convolutions_and_shortcuts_the_input_fan():
 def test_defaults_keep_todays_networks_and_descriptors():
     for name, params in (("minkunext", 43_477_473), ("minkunext_vine", 27_855_841)):
         m = build_method(name, device="cpu")
-        assert m.meta.params == params == method_entry(name).meta.params
+        assert m.meta.params == params == resolve_method(name).entry.meta.params
     vine = build_method("minkunext_vine", device="cpu")
     assert (vine.meta.dim, vine.meta.nested_dims) == (192, (64, 128, 192))
     assert isinstance(vine.network, MinkUNeXtVINE)
@@ -68,14 +68,14 @@ def test_every_suite_variant_builds_with_a_json_config():
     assert {f"minkunext_vine+design{i}" for i in range(5, 10)} <= specs
     for spec in sorted(specs):
         name, variant = parse_method_spec(spec)
-        config = method_entry(name).config_for(variant)
+        config = resolve_method(name).entry.config_for(variant)
         assert json.loads(json.dumps(config)) == config
 
 
 def test_variant_configs_select_network_descriptor_and_loss():
     def cfg(spec):
         name, variant = parse_method_spec(spec)
-        return method_entry(name).config_for(variant)
+        return resolve_method(name).entry.config_for(variant)
 
     assert cfg("minkunext+design1")["normalise"] is False
     assert cfg("minkunext+design2")["quantization_size"] == 0.1
@@ -89,7 +89,7 @@ def test_variant_configs_select_network_descriptor_and_loss():
 
 
 def test_variant_networks_are_built_from_their_config():
-    dim64 = build_network("minkunext", cfg := method_entry("minkunext").config_for("dim64"))
+    dim64 = build_network("minkunext", cfg := resolve_method("minkunext").entry.config_for("dim64"))
     assert isinstance(dim64, MinkUNeXt) and dim64.final.kernel.shape == (128, 64)
     assert count_parameters(dim64) == 43_477_473 - 128 * (512 - 64) - (512 - 64)  # final conv
     assert cfg["dim"] == 64

@@ -176,7 +176,7 @@ class _Outputs(torch.nn.Module):
 @pytest.mark.integration
 @pytest.mark.parametrize("name", ["pointnetvlad", "lpdnet"])
 def test_the_point_networks_train_through_the_shared_trainer(name, tmp_path):
-    from vinebench.registry import method_entry
+    from vinebench.registry import resolve_method
     from vinebench.train.cells import distinct_training_sets, plan_for
     from vinebench.train.modelstore import ModelStore
     from vinebench.train.trainer import train
@@ -184,7 +184,7 @@ def test_the_point_networks_train_through_the_shared_trainer(name, tmp_path):
 
     store = DatasetStore.open(line_store(tmp_path / "store", n=150))
     (cells,) = distinct_training_sets(protocol("tempo_livox_zones"), store)
-    entry = method_entry(name)
+    entry = resolve_method(name).entry
     method = entry.factory(entry.config_for(None, device="cpu", points=128))
     before = {k: v.clone() for k, v in method.state_dict().items()}
     plan = plan_for(name, "smoke", "cpu", epochs=2)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
 from vinebench.errors import VinebenchError
-from vinebench.train.recipes import (RECIPES, Recipe, Schedule, TrainSettings, recipe)
+from vinebench.methods.training import QuadrupletSettings, Schedule, TrainSettings
+from vinebench.train.recipes import RECIPES, recipe
 
 
 def test_paper_recipe_is_the_published_settings():
@@ -31,10 +33,12 @@ def test_auto_is_paper_on_cuda_and_cpu_elsewhere():
         recipe("fast")
 
 
-def test_paper_has_no_settings_for_an_unlisted_method():
-    with pytest.raises(VinebenchError, match="recipe 'paper' has no settings for method 'my_net'"):
+def test_paper_has_no_settings_for_a_method_that_declares_none(declared):
+    with pytest.raises(VinebenchError, match="recipe 'paper' has no settings for method 'my_net' "
+                                             r"\(its entry declares none\): use --recipe cpu"):
         recipe("paper").plan("my_net")
-    assert recipe("cpu").plan("my_net").settings == RECIPES["cpu"].default
+    assert recipe("cpu").plan("my_net").settings == RECIPES["cpu"].pairs
+    assert recipe("smoke").plan("my_net").settings == RECIPES["smoke"].pairs
 
 
 def test_schedules():
@@ -49,11 +53,61 @@ def test_schedules():
         Schedule("cosine")
 
 
-def test_a_method_plugs_in_its_own_settings():
-    pnv = TrainSettings(epochs=20, batch_size=4, chunk=4, lr=5e-5, weight_decay=0.0,
-                        schedule=Schedule("step", gamma=0.9, every=5, floor=1e-5))
-    r = Recipe("paper", "with a point-based method", seed=42, methods=(("pointnetvlad", pnv),))
-    assert r.plan("pointnetvlad+variant").settings is pnv
+PNV = TrainSettings(epochs=20, batch_size=44, chunk=44, lr=5e-5, weight_decay=0.0,
+                    schedule=Schedule("step", gamma=0.9, every=5, floor=1e-5),
+                    quadruplets=QuadrupletSettings())
+
+
+@pytest.fixture
+def declared(monkeypatch):
+    """Methods registered at runtime with the training their entries declare: `my_net` none,
+    `my_tuple_net` paper settings on quadruplets and a smaller smoke chunk, `my_pair_net` its own
+    cpu settings and, for its variant `long`, other paper settings."""
+    from vinebench.methods import random_baseline
+    from vinebench.registry import methods
+
+    long = replace(PNV, epochs=40, quadruplets=None)
+    entries = {
+        "my_net": replace(random_baseline.ENTRY, training={}),
+        "my_tuple_net": replace(random_baseline.ENTRY, training={"paper": PNV,
+                                                                 "smoke": {"chunk": 2}}),
+        "my_pair_net": replace(random_baseline.ENTRY, variants={"long": {}},
+                               training={"paper": replace(PNV, quadruplets=None),
+                                         "cpu": replace(PNV, quadruplets=None, epochs=1)},
+                               variant_training={"long": {"paper": long}}),
+    }
+    for name, entry in entries.items():
+        monkeypatch.setattr(random_baseline, f"TEST_{name.upper()}", entry, raising=False)
+        methods.register(name, f"vinebench.methods.random_baseline:TEST_{name.upper()}", "tests")
+    yield entries
+    for name in entries:
+        methods.unregister(name)
+
+
+def test_a_method_declares_its_own_settings(declared):
+    assert recipe("paper").plan("my_tuple_net").settings is PNV
+    assert recipe("cpu").plan("my_tuple_net").settings == RECIPES["cpu"].tuples  # derived
+    smoke = recipe("smoke").plan("my_tuple_net").settings
+    assert smoke == replace(RECIPES["smoke"].tuples, chunk=2)  # the shared schedule, changed
+    assert recipe("paper").plan("my_pair_net").settings.epochs == 20
+    assert recipe("paper").plan("my_pair_net+long").settings.epochs == 40
+    assert recipe("cpu").plan("my_pair_net+long").settings.epochs == 1  # the entry's own cpu
+    assert recipe("smoke").plan("my_pair_net").settings == RECIPES["smoke"].pairs
+    assert recipe("auto", "cuda").plan("my_tuple_net").settings is PNV
+
+
+def test_a_change_to_a_setting_that_does_not_exist_is_refused(declared, monkeypatch):
+    from vinebench.methods import random_baseline
+
+    monkeypatch.setattr(random_baseline, "TEST_MY_NET",
+                        replace(declared["my_net"], training={"cpu": {"epoch": 2}}))
+    from vinebench.registry import methods
+
+    methods.unregister("my_net")
+    methods.register("my_net", "vinebench.methods.random_baseline:TEST_MY_NET", "tests")
+    with pytest.raises(VinebenchError, match=r"method 'my_net' changes \['epoch'\] of recipe "
+                                             "'cpu': TrainSettings has no such setting"):
+        recipe("cpu").plan("my_net")
 
 
 def test_overrides_stretch_the_milestones_and_change_the_plan_hash():

@@ -28,7 +28,7 @@ from vinebench.protocols.base import Split
 from vinebench.registry import protocol
 from vinebench.runner import store_rows
 from vinebench.train.cells import plan_for, trainable_method
-from vinebench.train.losses import LossOptions
+from vinebench.methods.training import LossOptions
 from vinebench.train.modelstore import ModelStore
 from vinebench.train.sampler import PairBatchSampler, chunk_slices
 from vinebench.train.trainer import train

@@ -51,13 +51,14 @@ def measure(method: str = "minkunext_vine", points: int = 8192, input_kind: str 
     import torch
 
     from vinebench.bench.latency import build_for_timing, random_clouds
+    from vinebench.registry import parse_method_spec
     from vinebench.methods import minkowski
     from vinebench.nn import Convolution, ConvolutionTranspose, SparseTensor
     from vinebench.nn.coords import CoordinateManager
     from vinebench.nn.functional import sparse_conv
     from vinebench.nn.runtime import synchronize
 
-    if method.partition("+")[0] not in minkowski.ENTRIES:
+    if parse_method_spec(method)[0] not in minkowski.ENTRIES:
         raise VinebenchError(f"bench engine times the sparse networks: "
                              f"{', '.join(sorted(minkowski.ENTRIES))}, not {method!r}")
     m = build_for_timing(method, device, input_kind, threads)

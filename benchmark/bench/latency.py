@@ -76,11 +76,10 @@ def build_for_timing(spec: str, device: str, input_kind: str, threads: int | Non
     """A method ready to time; learned networks run on their seeded initial weights."""
     from vinebench.methods import minkowski
     from vinebench.methods.learned import build_for_benchmark
-    from vinebench.registry import parse_method_spec
+    from vinebench.registry import resolve_method
 
-    name, _ = parse_method_spec(spec)
     overrides: dict = {"device": device, "threads": threads}
-    if input_kind == "seed" and name in minkowski.ENTRIES:
+    if input_kind == "seed" and resolve_method(spec).name in minkowski.ENTRIES:
         overrides.update(normalise=False, max_range=None)
     return build_for_benchmark(spec, **overrides)
 

@@ -24,7 +24,7 @@ import time
 
 from vinebench.bench.common import add_output_options, report
 from vinebench.errors import VinebenchError
-from vinebench.registry import method_entry, parse_method_spec
+from vinebench.registry import resolve_method
 
 
 def register(sub) -> None:
@@ -60,7 +60,7 @@ def measure(spec: str, batch: int, chunk: int, points: int, steps: int,
 
     from vinebench.bench.embed import random_scans
     from vinebench.train.cells import trainable_method
-    from vinebench.train.losses import LossOptions
+    from vinebench.methods.training import LossOptions
     from vinebench.train.multistage import multistage_step
     from vinebench.train.recipes import recipe
     from vinebench.train.sampler import chunk_slices
@@ -110,9 +110,9 @@ def main(args) -> int:
     from vinebench.train.recipes import recipe
 
     for spec in specs:
-        name, _ = parse_method_spec(spec)
-        if not method_entry(name).meta.learned:
-            raise VinebenchError(f"method {name!r} is {method_entry(name).meta.kind}: bench train "
+        method = resolve_method(spec)
+        if not method.learned:
+            raise VinebenchError(f"method {method.name!r} is {method.meta.kind}: bench train "
                                  "times learned methods")
         tuples = recipe("cpu").plan(spec).settings.quadruplets
         if tuples is not None and any(b % tuples.size for b in parse_batches(args.batch_sizes)):

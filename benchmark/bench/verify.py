@@ -45,13 +45,13 @@ def _read_all(store, rows: np.ndarray) -> float:
 def main(args) -> int:
     from vinebench.data.store import DatasetStore, scan_format
     from vinebench.errors import VinebenchError
-    from vinebench.registry import method_entry, parse_method_spec, protocol
+    from vinebench.registry import protocol, resolve_method
     from vinebench.runner import RunOptions, open_data, run, store_rows
     from vinebench.synth.presets import preset
 
     if args.repeats < 1:
         raise VinebenchError("--repeats must be at least 1")
-    method_entry(parse_method_spec(args.method)[0])  # an unknown name before the twin is built
+    resolve_method(args.method)  # an unknown name before the twin is built
     proto = protocol(args.protocol)
     store = open_data(args.data, proto.dataset, preset(args.preset))
     table = proto.select(store.table)

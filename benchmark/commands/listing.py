@@ -14,12 +14,12 @@ def register(sub) -> None:
 
 def method_rows() -> list[dict]:
     from vinebench.errors import VinebenchError
-    from vinebench.registry import method_entry, methods
+    from vinebench.registry import methods, resolve_method
 
     rows = []
     for name in methods.names():
         try:
-            entry = method_entry(name)
+            entry = resolve_method(name).entry
         except VinebenchError as exc:  # a broken plugin must not hide the others
             rows.append({"name": name, "kind": "unavailable", "dim": None, "similarity": None,
                          "params": None, "variants": [], "description": str(exc)})

@@ -250,7 +250,7 @@ def _run_grid(grid: Sequence[GridCell], twins: dict[str, tuple], datasets: dict[
     import torch
 
     from vinebench.progress import progress_bar
-    from vinebench.registry import method_entry, parse_method_spec
+    from vinebench.registry import resolve_method
     from vinebench.runner import RunOptions, run
     from vinebench.synth.presets import PRESETS
 
@@ -261,7 +261,7 @@ def _run_grid(grid: Sequence[GridCell], twins: dict[str, tuple], datasets: dict[
         with tempfile.TemporaryDirectory(prefix="vinebench-check-") as tmp, \
                 progress_bar(len(grid), "check", quiet, unit="cell") as advance:
             for cell in grid:
-                learned = method_entry(parse_method_spec(cell.method)[0]).meta.learned
+                learned = resolve_method(cell.method).learned
                 training = ({"recipe": RECIPE, "epochs": cell.epochs, "batch_size": cell.batch_size,
                              "models": Path(tmp) / "models"} if learned else {})
                 t0 = time.perf_counter()

@@ -12,6 +12,7 @@ import re
 from dataclasses import dataclass
 
 from vinebench.hashing import config_hash
+from vinebench.registry import parse_method_spec
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,8 @@ def _study_colour(variant: str) -> str | None:
 
 
 def method_style(spec: str) -> MethodStyle:
-    base, _, variant = spec.partition("+")
+    base, variant = parse_method_spec(spec)
+    variant = variant or ""
     if spec in METHODS:
         return METHODS[spec]
     if base in METHODS and base == spec:

@@ -193,9 +193,10 @@ def kendall_tau(xs: Sequence[float], ys: Sequence[float]) -> float | None:
 
 
 def _learned(spec: str) -> bool:
+    from vinebench.registry import parse_method_spec
     from vinebench.report.tables import method_meta
 
-    meta = method_meta(spec.partition("+")[0])
+    meta = method_meta(parse_method_spec(spec)[0])
     return bool(meta is not None and meta.learned)
 
 

@@ -226,10 +226,12 @@ def _suite(name: str):
 
 def method_meta(name: str):
     """The registered method's MethodMeta, None when it is not installed."""
-    from vinebench.registry import method_entry
+    from vinebench.registry import methods, resolve_method
 
+    if name not in methods.names():
+        return None
     try:
-        return method_entry(name).meta
+        return resolve_method(name).meta
     except VinebenchError:
         return None
 

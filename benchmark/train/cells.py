@@ -18,7 +18,7 @@ from vinebench.atomic import check_writable
 from vinebench.data.store import DatasetStore
 from vinebench.errors import VinebenchError
 from vinebench.protocols.base import Split
-from vinebench.registry import method_entry, parse_method_spec, protocol as get_protocol
+from vinebench.registry import protocol as get_protocol, resolve_method
 from vinebench.train.distributed import Group
 from vinebench.train.modelstore import (KeptModel, MissingModelError, ModelKey, ModelStore,
                                         TrainedModel)
@@ -50,15 +50,15 @@ def trainable_method(spec: str, device: str | None = None):
     a NotLearnedError."""
     from vinebench.methods.base import Trainable
 
-    name, variant = parse_method_spec(spec)
-    entry = method_entry(name)
-    if not entry.meta.learned:
-        raise NotLearnedError(f"method {name!r} is {entry.meta.kind}: it has nothing to train "
-                              "(run it directly with `vinebench run`)")
-    overrides = {"device": device} if device is not None and "device" in entry.defaults else {}
-    method = entry.factory(entry.config_for(variant, **overrides))
+    resolved = resolve_method(spec)
+    if not resolved.learned:
+        raise NotLearnedError(f"method {resolved.name!r} is {resolved.meta.kind}: it has nothing to "
+                              "train (run it directly with `vinebench run`)")
+    if device is not None:
+        resolved = resolved.with_config(known_only=True, device=device)
+    method = resolved.build()
     if not isinstance(method, Trainable):
-        raise NotLearnedError(f"method {name!r} is learned but cannot be trained by vinebench "
+        raise NotLearnedError(f"method {resolved.name!r} is learned but cannot be trained by vinebench "
                               "(it does not implement vinebench.methods.base.Trainable); load "
                               "its weights with --weights")
     return method

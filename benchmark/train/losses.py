@@ -20,26 +20,12 @@ descriptors, as in the seed (MinkLoc3Dv2's TruncatedSmoothAP with similarity 'eu
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
 
+from vinebench.methods.training import LossOptions
+
 LossFunction = Callable[[Mapping[str, torch.Tensor], torch.Tensor, torch.Tensor], torch.Tensor]
-
-
-@dataclass(frozen=True)
-class LossOptions:
-    """The loss settings a recipe holds (the seed's: MinkLoc3Dv2 / MinkUNeXt configs)."""
-
-    k: int = 4                      # positives_per_query
-    tau: float = 0.01               # tau1, the sigmoid temperature
-    pos_margin: float = 0.0         # contrastive
-    neg_margin: float = 1.0
-    matryoshka_weights: tuple[float, ...] = (1.0, 0.5, 0.25)
-    # Weights of the multi-loss variants' second and third terms: the seed's clustering_importance.
-    second_weight: float = 0.5
-    third_weight: float = 0.5
 
 
 def _check(embeddings: torch.Tensor, positives: torch.Tensor, negatives: torch.Tensor
