@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import platform
 import subprocess
-import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -35,10 +34,14 @@ def git_state() -> dict:
 
 
 def torch_threads() -> int | None:
-    """Torch's intra-op threads when torch is loaded (they set the order of float sums, so a model
-    trained with another count differs in its last bits and, through mined negatives, beyond)."""
-    torch = sys.modules.get("torch")
-    return torch.get_num_threads() if torch is not None else None
+    """Torch's intra-op threads (they set the order of float sums, so a model trained with another
+    count differs in its last bits and, through mined negatives, beyond); None without torch.
+    Torch is imported to read them, so a record names them whether or not its method used torch."""
+    try:
+        import torch
+    except ImportError:
+        return None
+    return torch.get_num_threads()
 
 
 def cpu() -> str:
