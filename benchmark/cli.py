@@ -11,13 +11,8 @@ import warnings
 from collections.abc import Callable
 
 from vinebench import __version__, interrupts
-from vinebench.errors import VinebenchError, file_system_error
-
-# Exit codes: 0 done; 1 done, but some cells failed (suite run); 2 an error, nothing written;
-# 3 done, but some inputs were skipped (`data ingest --keep-going`); 130 / 143 interrupted by
-# Ctrl-C / SIGTERM, nothing half-written kept.
-EXIT_ERROR = 2
-EXIT_SKIPPED = 3
+from vinebench.errors import (EXIT_ERROR, EXIT_INTERRUPTED, EXIT_TERMINATED, VinebenchError,
+                              file_system_error)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,10 +68,10 @@ def _report(exc: BaseException) -> int:
     """One line on stderr for what ended the command, and its exit code."""
     if interrupts.terminated():  # a signal inside a library's import may reach here as another exception
         print("vinebench: terminated; nothing half-written was kept", file=sys.stderr)
-        return 128 + signal.SIGTERM
+        return EXIT_TERMINATED
     if isinstance(exc, KeyboardInterrupt):
         print("vinebench: interrupted; nothing half-written was kept", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     if isinstance(exc, VinebenchError):
         print(f"vinebench: error: {exc}", file=sys.stderr)
         return EXIT_ERROR

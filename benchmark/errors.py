@@ -7,6 +7,18 @@ import errno
 from collections.abc import Iterable
 
 
+# Exit codes of the command line: 0 done; 1 done, but some cells failed (suite run, check, data
+# verify); 2 an error (a VinebenchError, or arguments refused), nothing written; 3 done, but some
+# inputs were skipped (`data ingest --keep-going`); 130 / 143 interrupted by Ctrl-C / SIGTERM,
+# nothing half-written kept.
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_ERROR = 2
+EXIT_SKIPPED = 3
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
 class VinebenchError(Exception):
     """An error caused by input the user can fix; the CLI prints it as one line."""
 

@@ -51,11 +51,11 @@ def code_hash(obj: object, length: int = 16) -> str:
 def _code_hash(extra_source: str) -> str:
     from importlib.metadata import PackageNotFoundError, version
 
-    import vinebench
-    import vinebench.methods
+    from importlib.util import find_spec
 
     h = hashlib.sha256()
-    roots = {Path(vinebench.__file__).parent, Path(vinebench.methods.__file__).parent}
+    # The folders of vinebench and of its methods, found without importing the methods.
+    roots = {Path(find_spec(name).origin).parent for name in ("vinebench", "vinebench.methods")}
     files = sorted({f for root in roots for f in root.rglob("*.py")} | (
         {Path(extra_source)} if extra_source else set()))
     for f in files:

@@ -375,35 +375,3 @@ def _top1_detail(kept: dict) -> dict:
             kept["first_hit"]):
         raise ValueError("top-1 detail does not hold one entry per query")
     return {k: kept[k] for k in _TOP1_KEYS}
-
-
-def same_inputs(record: dict, method: dict, protocol: dict, dataset: dict) -> list[str]:
-    """What differs between a record's inputs and a new run's, one phrase each (empty when
-    nothing)."""
-    diffs = []
-    for section, new, keys in (("method", method, ("config_hash", "weights_hash")),
-                               ("protocol", protocol, ("hash",)),
-                               ("dataset", dataset, ("fingerprint",))):
-        for key in keys:
-            if record[section].get(key) != new.get(key):
-                diffs.append(_difference(record, section, key, new))
-    return diffs
-
-
-def _difference(record: dict, section: str, key: str, new: dict) -> str:
-    old = record[section]
-    if section == "method" and key == "config_hash":
-        before, after = old.get("config") or {}, new.get("config") or {}
-        changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
-        if "descriptors" in changed or "sha256" in changed:
-            return (f"another --descriptors file: the record's is {before.get('descriptors')} "
-                    f"(sha256 {str(before.get('sha256'))[:12]}), this run's {after.get('descriptors')} "
-                    f"(sha256 {str(after.get('sha256'))[:12]})")
-        return "another method config" + (f" ({', '.join(changed)} differ)" if changed else "")
-    if section == "dataset":
-        return (f"another --data store: the record's is {old.get('store')} (fingerprint "
-                f"{old.get('fingerprint')}), this run's {new.get('store')} (fingerprint "
-                f"{new.get('fingerprint')})")
-    if section == "protocol":
-        return f"another protocol definition (hash {old.get('hash')}, this run's {new.get('hash')})"
-    return f"other weights (weights_hash {old.get('weights_hash')}, this run's {new.get('weights_hash')})"

@@ -7,39 +7,34 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path, PurePath
+from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from vinebench import results
 from vinebench.atomic import check_writable
-from vinebench.cache import DescriptorCache
 from vinebench.checkpoints import check_checkpoint_file
-from vinebench.data.clouds import clean_cloud
 from vinebench.data.store import DatasetStore
-from vinebench.data.verified import check_unchanged
+from vinebench.embedding import embed_splits, query_context, ranker
 from vinebench.errors import RecordError, VinebenchError
-from vinebench.eval.evaluate import Descriptors, Evaluation, Ranker, evaluate, needed_rows
-from vinebench.eval.ranking import rank
-from vinebench.hashing import code_hash, config_hash
-from vinebench.methods.base import (SIMILARITIES, DescriptorsByScan, Learned, Method, MethodEntry,
-                                    Reranking, Trainable, device_of)
-from vinebench.options import SEED_MAX
-from vinebench.paths import portable_name, writable_cache_dir
-from vinebench.progress import progress_bar
+from vinebench.eval.evaluate import evaluate
+from vinebench.methods.base import (SIMILARITIES, Learned, Method, MethodEntry, Trainable,
+                                    device_of)
+from vinebench.arguments import SEED_MAX
+from vinebench.paths import writable_cache_dir
 from vinebench.protocols.base import Protocol
 from vinebench.provenance import provenance
+from vinebench.record import (Inputs, Trained, dataset_doc, make_record, record_inputs, same_inputs,
+                              training_doc)
 from vinebench.registry import ResolvedMethod, protocol as get_protocol, resolve_method
 from vinebench.results import OVERWRITE_MODES
 from vinebench.synth.presets import PRESETS, Preset
 
 if TYPE_CHECKING:
-    from vinebench.train.cells import SplitModel
     from vinebench.train.recipes import TrainingPlan
 
 Overwrite = Literal["never", "always", "missing"]
-EMBED_BATCH = 32
 
 
 class UntrainableError(VinebenchError):
@@ -111,24 +106,24 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
     store = open_data(opts.data, cell.protocol.dataset, opts.preset, opts.verify)
     _check_dataset(cell.protocol, store)
     if existing is not None and opts.overwrite == "never":
-        _check_kept(path, existing, record_inputs(cell, method, store), plan)
+        _check_kept(path, existing, record_inputs(cell.method, cell.protocol, method, store), plan)
         return RunOutcome(path, existing, reused=True)
     if existing is not None:
         # The protocol and the data are known before any training: a record of others is refused
         # before a model is trained for it.
-        _refuse_other_inputs(path, results.same_inputs(
+        _refuse_other_inputs(path, same_inputs(
             existing, existing["method"], {"hash": cell.protocol.hash()}, dataset_doc(store)))
     table = cell.protocol.select(store.table)
     splits = cell.protocol.splits(table)
     t0 = time.perf_counter()
     trained = train_needed(method, plan, store, table, splits, opts, cell.protocol.name)
     train_s = time.perf_counter() - t0
-    inputs = record_inputs(cell, method, store, trained)
+    inputs = record_inputs(cell.method, cell.protocol, method, store, trained)
     if existing is not None:
         _check_reusable(path, existing, inputs)
         return RunOutcome(path, existing, reused=True)
     t0 = time.perf_counter()
-    embedded = embed_splits(method, store, table, splits, trained, inputs, opts)
+    embedded = embed_splits(method, store, table, splits, trained, inputs, opts.cache, opts.quiet)
     embed_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     evaluation = evaluate(table, splits, embedded.per_split, ranker(method), method.meta.dim,
@@ -150,49 +145,6 @@ class Cell:
 
     method: ResolvedMethod
     protocol: Protocol
-
-
-@dataclass(frozen=True)
-class Inputs:
-    """Everything a record's numbers depend on, as the record keeps it."""
-
-    method: dict
-    protocol: dict
-    dataset: dict
-
-    code_hash: str  # of the code that computes the descriptors (keys the cache, not the record)
-
-    def cache_key(self, weights_hash: str | None = None) -> tuple[str, str, str, str]:
-        """The descriptor cache's key, for the given weights (default: the record's)."""
-        return (self.method["name"], self.method["config_hash"],
-                weights_hash or self.method["weights_hash"], self.code_hash)
-
-
-@dataclass(frozen=True)
-class Trained:
-    """The models a run without --weights uses: one per distinct training set of its splits."""
-
-    plan: TrainingPlan
-    models: list[SplitModel]
-
-    @property
-    def weights_hash(self) -> str:
-        hashes = [m.model.sha256[:32] for m in self.models]
-        return hashes[0] if len(hashes) == 1 else config_hash(hashes, 32)
-
-
-@dataclass(frozen=True)
-class Embedded:
-    per_split: list[Descriptors]  # the descriptors each split is evaluated with
-    embedded: int
-    dropped: int
-    from_cache: int
-    from_file: int = 0  # looked up by scan id (DescriptorsByScan), none embedded
-
-    def counts(self) -> dict:
-        if self.from_file:
-            return {"scans_embedded": 0, "scans_from_cache": 0, "scans_from_file": self.from_file}
-        return {"scans_embedded": self.embedded, "scans_from_cache": self.from_cache}
 
 
 def resolve(opts: RunOptions) -> Cell:
@@ -354,82 +306,9 @@ def check_models_folder(opts: RunOptions) -> None:
                                 f"one with `{train_command(opts)}`")
 
 
-def training_doc(trained: Trained | None, splits) -> dict | None:
-    """A record's `training`: the recipe and plan, and every model with its cells, sha256 and
-    folder inside the model store (`<cache folder>/models` or `--models`), never a machine's path."""
-    if trained is None:
-        return None
-    from vinebench.train.trainer import clouds_seen, curve_of
-    from vinebench.train.validation import RULE
-
-    models = [{"cells": [splits[i].label for i in m.splits],
-               "sha256": m.model.sha256, "key": m.model.key.digest,
-               "split_hash": m.model.key.split_hash, "folder": m.model.key.folder,
-               "train_seconds": m.model.record.get("train_seconds"),
-               "curve": curve_of(m.model.record),
-               "clouds_seen": clouds_seen(m.model.record.get("history") or []),
-               **{k: m.model.record[k] for k in ("validation", "continued_from")
-                  if k in m.model.record}}
-              for m in trained.models]
-    doc = {"recipe": trained.plan.recipe, "seed": trained.plan.seed,
-           "plan": trained.plan.to_json(), "plan_hash": trained.plan.hash(),
-           "clouds_seen": sum(m["clouds_seen"] for m in models),
-           "validation": ({"scans": trained.plan.settings.validation, "rule": RULE}
-                          if trained.plan.settings.validation else None),
-           "models": models}
-    if len(models) == 1:  # one model: its curve is the record's (several: each model's own)
-        doc["curve"] = models[0]["curve"]
-    return doc
-
-
-def record_inputs(cell: Cell, method: Method, store: DatasetStore,
-                  trained: Trained | None = None) -> Inputs:
-    weights_hash = (trained.weights_hash if trained is not None else
-                    (method.weights_hash if isinstance(method, Learned) else None) or "none")
-    meta, resolved = cell.method.meta, cell.method
-    return Inputs(
-        method={"name": resolved.name, "variant": resolved.variant, "spec": resolved.spec, "family": meta.family,
-                "kind": meta.kind, "dim": int(method.meta.dim), "similarity": method.meta.similarity,
-                "params": meta.params, "config": resolved.config, "config_hash": config_hash(resolved.config),
-                "weights_hash": weights_hash,
-                **({"descriptors": method.source} if isinstance(method, DescriptorsByScan) else {})},
-        protocol={"name": cell.protocol.name, "kind": cell.protocol.kind,
-                  "hash": cell.protocol.hash(), "config": cell.protocol.config()},
-        dataset=dataset_doc(store), code_hash=code_hash(method))
-
-
-def dataset_doc(store: DatasetStore) -> dict:
-    """A record's `dataset`: what identifies the store (its fingerprint), with no path of this
-    machine: `store` is `<cache>/...` for a store under the cache folder, else the store folder's
-    name, and each ingested run's `inputs` keep their file or folder names only."""
-    return {"name": store.dataset, "fingerprint": store.fingerprint, "synthetic": store.synthetic,
-            "store": portable_name(store.root),
-            "source": without_input_paths(store.meta.get("source", {}))}
-
-
-def without_input_paths(source: dict) -> dict:
-    """A store's `source` with the `inputs` of each ingested run (the bags it was read from, by
-    their paths on the machine that ingested them) cut to their names; a twin's ingest is under
-    `ingest`."""
-    def runs_named(doc: dict) -> dict:
-        runs = doc.get("runs")
-        if not isinstance(runs, dict):
-            return doc
-        return {**doc, "runs": {key: {**run, "inputs": [PurePath(str(p)).name for p in run["inputs"]]}
-                                if isinstance(run, dict) and isinstance(run.get("inputs"), list)
-                                else run for key, run in runs.items()}}
-
-    if not isinstance(source, dict):
-        return source
-    out = runs_named(source)
-    if isinstance(out.get("ingest"), dict):
-        out = {**out, "ingest": runs_named(out["ingest"])}
-    return out
-
-
 def _check_reusable(path: Path, existing: dict, inputs: Inputs) -> None:
-    _refuse_other_inputs(path, results.same_inputs(existing, inputs.method, inputs.protocol,
-                                                   inputs.dataset))
+    _refuse_other_inputs(path, same_inputs(existing, inputs.method, inputs.protocol,
+                                           inputs.dataset))
 
 
 def _refuse_other_inputs(path: Path, diffs: list[str]) -> None:
@@ -445,7 +324,7 @@ def _check_kept(path: Path, existing: dict, inputs: Inputs, plan: TrainingPlan |
     method = inputs.method
     if plan is not None:
         method = {**method, "weights_hash": existing["method"].get("weights_hash")}
-    diffs = results.same_inputs(existing, method, inputs.protocol, inputs.dataset)
+    diffs = same_inputs(existing, method, inputs.protocol, inputs.dataset)
     if plan is not None and (existing.get("training") or {}).get("plan_hash") != plan.hash():
         diffs.append("the training plan differs")
     if diffs:
@@ -453,129 +332,6 @@ def _check_kept(path: Path, existing: dict, inputs: Inputs, plan: TrainingPlan |
                           f"({'; '.join(diffs)}); --overwrite never keeps it as it is, so this run "
                           "has no numbers: rerun with --overwrite always to replace it, or pick "
                           "another --out")
-
-
-def embed_splits(method: Method, store: DatasetStore, table, splits, trained: Trained | None,
-                 inputs: Inputs, opts: RunOptions) -> Embedded:
-    """Descriptors of the table rows each split's pairs use, through the descriptor cache unless
-    the run turns it off: with the method as it is, or with each split's trained model loaded in
-    turn; a method holding its descriptors by scan id gives them itself."""
-    if isinstance(method, DescriptorsByScan):
-        rows = needed_rows(splits)
-        vectors = method.descriptors_of(table["scan_id"].to_numpy()[rows].tolist())
-        return Embedded([Descriptors(rows, vectors)] * len(splits), 0, 0, 0, from_file=len(rows))
-    groups = ([(tuple(range(len(splits))), None)] if trained is None else
-              [(m.splits, m.model.weights) for m in trained.models])
-    per_split: list[Descriptors | None] = [None] * len(splits)
-    embedded = dropped = from_cache = 0
-    if opts.cache and store.verify:  # cached descriptors skip the checksums of reading a scan
-        check_unchanged(store)
-    cache = DescriptorCache() if opts.cache else None
-    try:
-        for members, weights in groups:
-            if weights is not None:
-                method.load_weights(weights)
-            rows = needed_rows([splits[i] for i in members])
-            vectors, d, c = embed_rows(method, store, table, rows, cache, opts.quiet,
-                                       inputs.cache_key(getattr(method, "weights_hash", None)))
-            for i in members:
-                per_split[i] = Descriptors(rows, vectors)
-            embedded, dropped, from_cache = embedded + len(rows) - c, dropped + d, from_cache + c
-    finally:
-        if cache is not None:
-            cache.close()
-    return Embedded(per_split, embedded, dropped, from_cache)
-
-
-def ranker(method: Method) -> Ranker:
-    if isinstance(method, Reranking):
-        return method.rank
-    return lambda database, queries, k: rank(database, queries, method.meta.similarity, k)
-
-
-def query_context(store: DatasetStore, table):
-    """What the vineyard-aware scores read of the protocol's scans: positions, the trajectory's
-    row labels (vinebench.data.rows), campaigns and months."""
-    from vinebench.data.rows import store_labels
-    from vinebench.eval.outcomes import QueryContext
-
-    labels = store_labels(store).for_table(table)
-    return QueryContext(table[["easting", "northing"]].to_numpy(np.float64), labels,
-                        table["campaign"].astype(str).to_numpy(), table["month"].to_numpy(np.int64))
-
-
-def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: dict,
-                prov: dict, training: dict | None = None) -> dict:
-    full = evaluation.summary
-    vineyard = ({} if evaluation.vineyard is None else
-                {**evaluation.vineyard.record_fields(inputs.protocol,
-                                                     [s["label"] for s in evaluation.splits]),
-                 "loop_closure_curve": evaluation.vineyard.curve})
-    return {**({"training": training} if training is not None else {}),
-        "schema_version": results.SCHEMA_VERSION,
-        "method": inputs.method,
-        "protocol": inputs.protocol,
-        "dataset": inputs.dataset,
-        "recall_at": full.recall_at,
-        "recall_at_1pct": full.recall_at_1pct,
-        "mrr": full.mrr,
-        "queries_evaluated": full.queries_evaluated,
-        "queries_skipped": full.queries_skipped,
-        "pairs": full.pairs,
-        "pairs_without_matches": full.pairs_without_matches,
-        "points_dropped_nonfinite": int(dropped),
-        "splits": evaluation.splits,
-        "prefixes": evaluation.prefixes,
-        "timings": timings,
-        "provenance": prov,
-        **vineyard,
-    }
-
-
-def embed_rows(method, store: DatasetStore, table, rows: np.ndarray, cache: DescriptorCache | None,
-               quiet: bool, key: tuple[str, str, str, str]) -> tuple[np.ndarray, int, int]:
-    """Descriptors of table rows `rows`, from the cache where possible: (descriptors, dropped, cached)."""
-    dim = int(method.meta.dim)
-    out = np.empty((len(rows), dim), dtype=np.float32)
-    shas = table["sha"].to_numpy()[rows]
-    ids = table["scan_id"].to_numpy()[rows]
-    store_row = store_rows(store, ids)
-    cached = cache.get(key, list(dict.fromkeys(shas)), dim) if cache is not None else {}
-    dropped = 0
-    todo = []
-    for i, sha in enumerate(shas):
-        if sha in cached:
-            out[i], d = cached[sha]
-            dropped += d
-        else:
-            todo.append(i)
-    with progress_bar(len(rows), f"embedding ({method.meta.name})", quiet) as advance:
-        advance(len(rows) - len(todo))
-        for start in range(0, len(todo), EMBED_BATCH):
-            batch = todo[start:start + EMBED_BATCH]
-            clouds, counts = [], []
-            for i in batch:
-                cloud, d = clean_cloud(store.cloud(store_row[i]), f"scan {ids[i]} of {store.root}")
-                clouds.append(cloud)
-                counts.append(d)
-            desc = np.asarray(method.embed(clouds), dtype=np.float32)
-            if desc.shape != (len(batch), dim):
-                raise VinebenchError(f"method {method.meta.name!r} returned descriptors of shape "
-                                     f"{desc.shape} for {len(batch)} clouds; expected {(len(batch), dim)}")
-            if not np.isfinite(desc).all():
-                raise VinebenchError(f"method {method.meta.name!r} returned NaN or infinite descriptors")
-            out[batch] = desc
-            dropped += sum(counts)
-            if cache is not None:
-                cache.put(key, [(shas[i], desc[j], counts[j]) for j, i in enumerate(batch)])
-            advance(len(batch))
-    return out, dropped, len(rows) - len(todo)
-
-
-def store_rows(store: DatasetStore, scan_ids: np.ndarray) -> np.ndarray:
-    """Rows of the store's table holding the given scan ids."""
-    where = {sid: i for i, sid in enumerate(store.table["scan_id"])}
-    return np.array([where[sid] for sid in scan_ids], dtype=np.int64)
 
 
 def _existing(path: Path, overwrite: str) -> dict | None:
@@ -605,7 +361,7 @@ def _device_override(entry, device: str | None) -> dict:
 def _descriptor_override(entry: MethodEntry, opts: RunOptions) -> dict:
     """--descriptors FILE and --similarity: given exactly when the method reads its descriptors
     from a file (`precomputed`), whose SHA-256 then keys the config."""
-    from vinebench.interop.descriptors import file_sha256
+    from vinebench.methods.descriptor_files import file_sha256
 
     name = entry.meta.name
     given = [flag for flag, value in (("--descriptors", opts.descriptors),

@@ -128,8 +128,8 @@ class SparseNetMethod(LearnedMethod):
 
     def training_loss(self, options: LossOptions, quadruplets=None):
         """The loss of this config, {layer: (n, d) descriptors} -> scalar, with the recipe's loss
-        options (vinebench.train.losses.descriptor_loss)."""
-        from vinebench.train.losses import descriptor_loss
+        options (vinebench.methods.losses.descriptor_loss)."""
+        from vinebench.methods.losses import descriptor_loss
 
         if quadruplets is not None:
             raise VinebenchError(f"{self._name} trains on the pair sampler's batches, not on "

@@ -320,13 +320,10 @@ class DescriptorOutputs(nn.Module):
         return {name: found[name] for name in self.names}
 
 
-def build_network(name: str, config: Mapping[str, Any] | None = None) -> nn.Module:
-    """The network of Minkowski-family method `name` for its config (the entry's defaults when
-    None): keys `dim`, `descriptor` ("global": the full MinkUNeXt, "intermediate": MinkUNeXt-VINE's
-    pruned network) and `second_descriptor`."""
-    from vinebench.methods.minkowski import ENTRIES
-
-    cfg = ENTRIES[name].config_for() if config is None else config
+def build_network(name: str, cfg: Mapping[str, Any]) -> nn.Module:
+    """The network of Minkowski-family method `name` for its config: keys `dim`, `descriptor`
+    ("global": the full MinkUNeXt, "intermediate": MinkUNeXt-VINE's pruned network) and
+    `second_descriptor`."""
     dim = int(cfg["dim"])
     if name == "minkloc3dv2":
         return MinkLoc3Dv2(feature_size=dim)

@@ -1,7 +1,7 @@
 """`precomputed`: descriptors computed outside vinebench, scored by vinebench's evaluation.
 
 `vinebench run --method precomputed --descriptors FILE --similarity euclidean|cosine --protocol P`
-reads one descriptor per scan from FILE (the layouts of vinebench.interop.descriptors) and ranks
+reads one descriptor per scan from FILE (the layouts of vinebench.methods.descriptor_files) and ranks
 them by the given similarity, so that a number from another pipeline is scored by the same code
 as every other. The run reads no cloud; its record names the file and its SHA-256
 (`method.descriptors`), and the SHA-256 is part of the config, so a record is reused only for the
@@ -32,7 +32,7 @@ class PrecomputedDescriptors:
     """The descriptors of one file; `meta.dim` is the file's, `meta.similarity` the config's."""
 
     def __init__(self, config: dict[str, Any]):
-        from vinebench.interop.descriptors import read_descriptor_file
+        from vinebench.methods.descriptor_files import read_descriptor_file
 
         self.config = dict(config)
         if config.get("descriptors") is None:

@@ -9,7 +9,7 @@ from vinebench import results
 from vinebench.eval.evaluate import Evaluation
 from vinebench.eval.metrics import MISS, from_first_hit, summarise
 from vinebench.registry import protocol as get_protocol
-from vinebench.runner import Inputs, make_record
+from vinebench.record import Inputs, make_record
 
 M = MISS  # a query whose true matches were not retrieved
 

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import make_store
 from vinebench.cli import main
-from vinebench.data import realism as R
+from vinebench.realism import statistics as R
 from vinebench.errors import DataError
 
 

@@ -11,7 +11,7 @@ import pytest
 from interop_fixtures import interop_store, load_raw_bin
 from vinebench.cli import main
 from vinebench.errors import DataError, RecordError, VinebenchError
-from vinebench.interop.descriptors import read_descriptor_file
+from vinebench.methods.descriptor_files import read_descriptor_file
 from vinebench.registry import build_method
 from vinebench.runner import RunOptions, run
 

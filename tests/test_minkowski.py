@@ -25,7 +25,8 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 @pytest.fixture(scope="module")
 def networks():
     torch.manual_seed(0)
-    return {name: build_network(name) for name in ("minkunext", "minkunext_vine", "minkloc3dv2")}
+    return {name: build_network(name, resolve_method(name).config)
+            for name in ("minkunext", "minkunext_vine", "minkloc3dv2")}
 
 
 def clouds(n: int, points: int = 400, seed: int = 0) -> list[np.ndarray]:

@@ -12,7 +12,8 @@ from pathlib import Path, PurePosixPath
 from vinebench import results
 from vinebench.data.store import DatasetStore
 from vinebench.paths import portable_name
-from vinebench.runner import RunOptions, dataset_doc, run, without_input_paths
+from vinebench.record import dataset_doc, without_input_paths
+from vinebench.runner import RunOptions, run
 
 ROOT = Path(__file__).resolve().parent.parent
 # The first folders of machine paths (POSIX, macOS); a ROS topic such as /livox/lidar is not one.

@@ -18,7 +18,8 @@ from vinebench.report import vineyard
 from vinebench.report.build import build_report
 from vinebench.report.inputs import collect
 from vinebench.eval.ranking import rank
-from vinebench.runner import Inputs, make_record, query_context
+from vinebench.embedding import query_context
+from vinebench.record import Inputs, make_record
 
 PROTOCOL = "tempo_livox_zones"
 MIRRORED = "2024-05-15"

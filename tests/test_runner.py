@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import make_store
-from vinebench import results, runner
+from vinebench import embedding, results
 from vinebench.data.store import DatasetStore
 from vinebench.errors import DataError, RecordError
 from vinebench.protocols.catalogue import tempo_livox_zones
@@ -105,7 +105,7 @@ def test_a_rerun_over_a_complete_record_does_no_work(zone_store, tmp_path, monke
                       out=tmp_path / "out", quiet=True)
     first = run(opts)
     assert not first.reused
-    monkeypatch.setattr(runner, "embed_rows", lambda *a, **k: pytest.fail("embedded again"))
+    monkeypatch.setattr(embedding, "embed_rows", lambda *a, **k: pytest.fail("embedded again"))
     second = run(opts)
     assert second.reused and second.record == first.record
 

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from vinebench.train.losses import (LossOptions, batch_hard_contrastive, descriptor_loss, matryoshka,
+from vinebench.methods.losses import (LossOptions, batch_hard_contrastive, descriptor_loss, matryoshka,
                                     multi_descriptor_tsap, truncated_smooth_ap)
 
 

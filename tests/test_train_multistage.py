@@ -10,7 +10,7 @@ import torch
 
 from vinebench.methods.minkowski_nets import DescriptorOutputs, MinkLoc3Dv2
 from vinebench.nn import SparseTensor, batchstats
-from vinebench.train.losses import truncated_smooth_ap
+from vinebench.methods.losses import truncated_smooth_ap
 from vinebench.train.multistage import batchnorm_layers, multistage_step
 from vinebench.train.sampler import chunk_slices
 

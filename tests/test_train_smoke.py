@@ -26,7 +26,7 @@ from vinebench.eval.metrics import needed_k, pair_metrics, summarise
 from vinebench.eval.ranking import rank
 from vinebench.protocols.base import Split
 from vinebench.registry import protocol
-from vinebench.runner import store_rows
+from vinebench.embedding import store_rows
 from vinebench.train.cells import plan_for, trainable_method
 from vinebench.methods.training import LossOptions
 from vinebench.train.modelstore import ModelStore

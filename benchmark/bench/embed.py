@@ -24,7 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from vinebench.bench.common import add_output_options, report
-from vinebench.commands.run import add_data_options
+from vinebench.options import add_data_options
 from vinebench.errors import DataError, VinebenchError
 
 MATMUL_SIZE = 2048

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from vinebench.bench.common import add_output_options, report
-from vinebench.commands.run import add_data_options
+from vinebench.options import add_data_options
 
 
 def register(sub) -> None:
@@ -45,7 +45,7 @@ def measure(store, table, splits, dim: int, nested: tuple[int, ...], similarity:
     from vinebench.eval.metrics import needed_k
     from vinebench.eval.ranking import rank
     from vinebench.report.aggregate import estimate
-    from vinebench.runner import query_context
+    from vinebench.embedding import query_context
 
     rows = needed_rows(splits)
     vectors = np.random.default_rng(0).standard_normal((len(rows), dim), dtype=np.float32)

@@ -28,7 +28,7 @@ import numpy as np
 from vinebench.bench.common import add_output_options, report
 from vinebench.errors import VinebenchError
 from vinebench.methods.base import Learned
-from vinebench.options import seed_int
+from vinebench.arguments import seed_int
 
 INPUTS = ("seed", "pipeline")
 ORDERS = ("blocked", "interleaved")

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from vinebench.bench.common import add_output_options, report
-from vinebench.options import seed_int
+from vinebench.arguments import seed_int
 
 SCENES = {"velodyne": ("tempo-vine", 5), "livox": ("tempo-vine", 5), "ouster": ("blt", 8)}
 

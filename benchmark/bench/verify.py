@@ -21,7 +21,7 @@ from vinebench.bench.common import add_output_options, report
 
 
 def register(sub) -> None:
-    from vinebench.commands.run import add_data_options
+    from vinebench.options import add_data_options
 
     p = sub.add_parser("verify", help="the cost of checking every scan read against its checksum",
                        description=__doc__.split("\n\n")[1] if __doc__ else None)
@@ -46,7 +46,8 @@ def main(args) -> int:
     from vinebench.data.store import DatasetStore, scan_format
     from vinebench.errors import VinebenchError
     from vinebench.registry import protocol, resolve_method
-    from vinebench.runner import RunOptions, open_data, run, store_rows
+    from vinebench.embedding import store_rows
+    from vinebench.runner import RunOptions, open_data, run
     from vinebench.synth.presets import preset
 
     if args.repeats < 1:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from vinebench.errors import EXIT_FAILED, EXIT_OK
+
 
 def register(sub) -> None:
     p = sub.add_parser("check", help="the regression grid on the tiny twins against its baselines, "
@@ -61,4 +63,4 @@ def main(args) -> int:
     print(f"vinebench check: {verdict}: {len(res.cells)} cells run, {len(res.moved)} moved metrics, "
           f"{len(res.problems)} problems in {res.records_checked} files under {args.results} "
           f"({res.seconds:.0f} s)")
-    return 0 if res.ok else 1
+    return EXIT_OK if res.ok else EXIT_FAILED

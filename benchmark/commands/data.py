@@ -11,7 +11,9 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from vinebench.options import finite_float, seed_int
+
+from vinebench.errors import EXIT_FAILED, EXIT_OK
+from vinebench.arguments import finite_float, seed_int
 
 
 def register(sub) -> None:
@@ -163,7 +165,7 @@ def run_ingest(args: argparse.Namespace) -> int:
         raise
     _print_report(report, args.json, summary_text)
     if report.skipped:
-        from vinebench.cli import EXIT_SKIPPED
+        from vinebench.errors import EXIT_SKIPPED
 
         return EXIT_SKIPPED
     return 0
@@ -191,7 +193,7 @@ def run_verify(args: argparse.Namespace) -> int:
 
     result = verify_store(args.store, quiet=args.quiet or args.json)
     print(json.dumps(result.to_dict(), indent=2, allow_nan=False) if args.json else verification_text(result))
-    return 0 if result.ok else 1
+    return EXIT_OK if result.ok else EXIT_FAILED
 
 
 def _stores_of(args: argparse.Namespace, command: str) -> list:
@@ -215,7 +217,8 @@ def _stores_of(args: argparse.Namespace, command: str) -> list:
 
 
 def run_rows(args: argparse.Namespace) -> int:
-    from vinebench.data.rows import store_labels, summary, summary_text
+    from vinebench.data.rows import store_labels
+    from vinebench.data.rows_report import summary, summary_text
 
     docs = []
     for store in _stores_of(args, "rows"):
@@ -245,7 +248,7 @@ def run_rows(args: argparse.Namespace) -> int:
 
 
 def run_realism(args: argparse.Namespace) -> int:
-    from vinebench.data.realism_report import realism_document, realism_text
+    from vinebench.realism.report import realism_document, realism_text
     from vinebench.errors import DataError
 
     if args.every < 1 or (args.max_scans is not None and args.max_scans < 1):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 
 def register(sub) -> None:
-    from vinebench.commands.run import add_data_options
+    from vinebench.options import add_data_options
 
     p = sub.add_parser("export", help="write a protocol's cells in the layouts of PointNetVLAD and "
                                       "MinkLoc3Dv2, or the scan ids a descriptor array follows")

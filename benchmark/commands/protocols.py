@@ -6,7 +6,7 @@ import json
 
 
 def register(sub) -> None:
-    from vinebench.commands.run import add_data_options
+    from vinebench.options import add_data_options
 
     parser = sub.add_parser("protocols", help="inspect protocols")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from vinebench.options import seed_int
+
+from vinebench.errors import EXIT_FAILED, EXIT_OK
+from vinebench.arguments import seed_int
 
 
 def register(sub) -> None:
-    from vinebench.commands.run import add_data_options, add_training_options
+    from vinebench.options import add_data_options, add_training_options
     from vinebench.results import OVERWRITE_MODES
 
     parser = sub.add_parser("suite", help="run the grids that regenerate the paper's tables")
@@ -48,7 +50,7 @@ def run_main(args) -> int:
 
     from tabulate import tabulate
 
-    from vinebench.commands.run import training_options
+    from vinebench.options import training_options
 
     from vinebench.shards import parse_shard
     from vinebench.suite import get_suite, run_suite
@@ -73,7 +75,7 @@ def run_main(args) -> int:
     print(tabulate(rows, headers="keys", floatfmt=".2f", missingval="-"))
     counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "reused", "missing", "failed")}
     print(", ".join(f"{n} {s}" for s, n in counts.items()))
-    return 1 if counts["failed"] else 0
+    return EXIT_FAILED if counts["failed"] else EXIT_OK
 
 
 def status_main(args) -> int:

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from vinebench.options import seed_int
+from vinebench.arguments import seed_int
 
 
 def register(sub) -> None:
-    from vinebench.commands.run import add_data_options, add_validation_option
+    from vinebench.options import add_data_options, add_validation_option
 
     p = sub.add_parser("train", help="train a learned method on a protocol's training split(s)")
     p.add_argument("--method", required=True, help="learned method, name or name+variant")

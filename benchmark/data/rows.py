@@ -106,7 +106,7 @@ def _off_axis(angles: np.ndarray, axis: float) -> np.ndarray:
     return np.minimum(d, 180.0 - d)
 
 
-def _runs(table: pd.DataFrame) -> list[tuple[tuple, np.ndarray]]:
+def runs_of(table: pd.DataFrame) -> list[tuple[tuple, np.ndarray]]:
     """(run key, table rows in time order) of every run."""
     out = []
     for key, rows in table.groupby(list(RUN_COLUMNS), sort=True).indices.items():
@@ -201,7 +201,7 @@ def label_table(table: pd.DataFrame) -> RowLabels:
     along = np.full(n, np.nan)
     lateral = np.full(n, np.nan)
     heading = np.full(n, np.nan)
-    runs = _runs(table)
+    runs = runs_of(table)
     for _, rows in runs:
         heading[rows] = _headings(xy[rows])
     axes: list[SectionAxis] = []
@@ -374,34 +374,3 @@ def store_labels(store, warn=None) -> RowLabels:
                 f"run(s) ({shown}): their scans' rows are unknown")
         (warn or (lambda m: print(m, file=sys.stderr)))(line)
     return labels
-
-
-def summary(table: pd.DataFrame, labels: RowLabels) -> dict:
-    """Per section its row bearing and inter-rows; per run its passes, inter-rows, headland and
-    unknown shares (percent of its scans)."""
-    names = labels.inter_row_names()
-    sections = [{"site": a.site, "section": a.section, "row_bearing_deg": round(a.bearing, 2),
-                 "inter_rows": len(a.inter_rows)} for a in labels.axes]
-    runs = []
-    for key, rows in _runs(table):
-        place = labels.place[rows]
-        ids = sorted(set(labels.inter_row[rows][place == IN_ROW].tolist()))
-        passes = labels.pass_index[rows]
-        runs.append({"run": "/".join(map(str, key)), "scans": int(len(rows)),
-                     "passes": int(len(set(passes[passes >= 0].tolist()))),
-                     "inter_rows": [names[i] for i in ids],
-                     "headland_pct": round(100.0 * float(np.mean(place == HEADLAND)), 2),
-                     "unknown_pct": round(100.0 * float(np.mean(place == UNKNOWN)), 2)})
-    return {"label_version": LABEL_VERSION, "sections": sections, "runs": runs,
-            "unknown_runs": labels.unknown_runs}
-
-
-def summary_text(doc: dict) -> str:
-    from tabulate import tabulate
-
-    head = "\n".join(f"{s['site']}/{s['section']}: rows at {s['row_bearing_deg']:.1f} deg, "
-                     f"{s['inter_rows']} inter-rows" for s in doc["sections"])
-    rows = [{"run": r["run"], "scans": r["scans"], "passes": r["passes"],
-             "inter-rows": len(r["inter_rows"]), "headland %": r["headland_pct"],
-             "unknown %": r["unknown_pct"]} for r in doc["runs"]]
-    return head + "\n" + tabulate(rows, headers="keys", floatfmt=".1f")

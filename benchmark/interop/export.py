@@ -113,7 +113,7 @@ def _export_into(out: Path, protocol: Protocol, store: DatasetStore, table: pd.D
                  splits: list[Split], paths: dict[str, np.ndarray], folders: list[str],
                  quiet: bool) -> int:
     from vinebench.interop.readme import readme
-    from vinebench.runner import store_rows
+    from vinebench.embedding import store_rows
 
     with new_folder(out, f".{out.name}.export-", "--out") as tmp:
         cells = []

@@ -19,7 +19,7 @@ from vinebench.report.aggregate import estimate
 from vinebench.report.figures import Figure, _figure, draw
 from vinebench.report.inputs import Entry, Inputs
 from vinebench.report.style import method_style, protocol_title
-from vinebench.report.tables import Column, Table
+from vinebench.report.table import Column, Table
 
 SUITE = "budget_blt"
 RECIPE_FOR_NAMES = "cpu"  # the recipe the waiting records are named after when none exists yet

@@ -33,8 +33,8 @@ from vinebench.report.leaderboard import leaderboard, page
 from vinebench.report.render import csv_text, latex, markdown
 from vinebench.report.style import protocol_title
 from vinebench.report.summary import Summary, summarise
-from vinebench.report.tables import (PAPER_TABLES, TABLES, Table, season_groups,
-                                     without_intervals)
+from vinebench.report.table import Table, without_intervals
+from vinebench.report.tables import PAPER_TABLES, TABLES, season_groups
 
 MANIFEST = "report-manifest.json"
 STAGE_PREFIX = ".vinebench-report-"

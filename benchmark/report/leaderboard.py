@@ -13,9 +13,10 @@ from vinebench.report.figures import Figure
 from vinebench.report.inputs import PAPER_RECIPE, Entry, Inputs
 from vinebench.report.render import cell_text, html_table, html_text
 from vinebench.report.summary import Summary
-from vinebench.report.tables import (Column, Table, add_notes, flag_fingerprints,
-                                     published_record, random_chance_note, record_details, rounded,
-                                     seed_spreads, standard_notes)
+from vinebench.report.table import (Column, Table, add_notes, flag_fingerprints, rounded,
+                                    standard_notes)
+from vinebench.report.tables import (published_record, random_chance_note, record_details,
+                                     seed_spreads)
 
 FAMILIES = {"zones": "zones", "run_held_out": "run2-held-out", "one_in_one_out": "one-in-one-out",
             "seasonal": "seasonal"}

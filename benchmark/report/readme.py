@@ -17,7 +17,8 @@ from vinebench.atomic import atomic_write_text
 from vinebench.errors import VinebenchError
 from vinebench.report.inputs import collect
 from vinebench.report.render import cell_text
-from vinebench.report.tables import METRICS, OTHER_TWIN, ZONE_DATASETS, backbones
+from vinebench.report.table import METRICS, OTHER_TWIN
+from vinebench.report.tables import ZONE_DATASETS, backbones
 
 BEGIN = "<!-- standings: written by `python -m vinebench.report.readme`, do not edit by hand -->"
 END = "<!-- /standings -->"

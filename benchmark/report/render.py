@@ -8,7 +8,7 @@ import io
 import re
 
 from vinebench.report.aggregate import Interval
-from vinebench.report.tables import DECIMALS, Column, Table
+from vinebench.report.table import DECIMALS, Column, Table
 
 MISSING = "—"
 TEX_MISSING = "--"

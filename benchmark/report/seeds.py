@@ -19,7 +19,7 @@ import numpy as np
 from vinebench.hashing import config_hash
 from vinebench.report.aggregate import estimate
 from vinebench.report.inputs import Entry, Inputs
-from vinebench.report.tables import Column, Table
+from vinebench.report.table import Column, Table
 
 METRICS = (("r1", "R@1"), ("r1pct", "R@1%"))
 

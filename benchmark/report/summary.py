@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 from vinebench.report.budget import plan_clouds, train_scans
 from vinebench.report.figures import Pair
 from vinebench.report.inputs import Entry, Inputs
-from vinebench.report.tables import OTHER_TWIN, PAPER_TABLES, Column, Table
+from vinebench.report.table import OTHER_TWIN, Column, Table
+from vinebench.report.tables import PAPER_TABLES
 
 RANKED_TABLES = ("backbones", "dimensionality", "design", "months", "packages")
 # The row keys that name a cell within its table and dataset.

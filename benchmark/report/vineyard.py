@@ -19,7 +19,7 @@ from vinebench.eval.outcomes import CLASSES, RADII
 from vinebench.report.figures import Figure, _figure, describe, draw
 from vinebench.report.inputs import Entry, Inputs
 from vinebench.report.style import method_style, protocol_title
-from vinebench.report.tables import Column, Table
+from vinebench.report.table import Column, Table
 
 OUTCOME_COLOURS = {"correct": "#1a9850", "adjacent_row": "#fdae61", "same_row_far": "#74add1",
                    "far": "#d73027"}

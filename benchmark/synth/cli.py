@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from vinebench.options import seed_int
+from vinebench.arguments import seed_int
 
 
 def add_synth_parser(commands) -> None:

@@ -70,7 +70,7 @@ class HeightNetMethod(LearnedMethod):
         return self.histograms(clouds, augment)
 
     def training_loss(self, options, quadruplets=None):
-        from vinebench.train.losses import descriptor_loss
+        from vinebench.methods.losses import descriptor_loss
 
         if quadruplets is not None:
             raise ValueError("height_net trains on pair batches, not on quadruplet tuples")

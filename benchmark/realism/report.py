@@ -1,7 +1,7 @@
 """`vinebench data realism`: one store's realism statistics as a JSON document and as tables.
 
 The document (`realism_document`) holds, for the first campaign of each month the store holds,
-the scan statistics per sensor and section (vinebench.data.realism) and, for a synthetic twin of
+the scan statistics per sensor and section (vinebench.realism.statistics) and, for a synthetic twin of
 this generator version, the gap fractions of its scene (vinebench.synth.realism).
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import calendar
 
-from vinebench.data.realism import (
+from vinebench.realism.statistics import (
     SYNTH_ROW_BEARING, GridSpec, definitions, first_campaigns, planned_scans, scan_statistics,
 )
 from vinebench.progress import progress_bar
