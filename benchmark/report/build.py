@@ -25,16 +25,15 @@ from pathlib import Path, PurePosixPath
 from vinebench.atomic import atomic_write_bytes, atomic_write_text, build_dir, check_writable
 from vinebench.errors import VinebenchError, file_system_error, unknown_name
 from vinebench.interrupts import signals_held
-from vinebench.report import FORMATS, PARTS, budget, paper, seeds, vineyard
+from vinebench.report import FORMATS, PARTS, budget, figure_parts, paper, seeds, vineyard
 from vinebench.report import figures as figs
 from vinebench.report.figures import Figure
 from vinebench.report.inputs import Inputs, collect, source_names
 from vinebench.report.leaderboard import leaderboard, page
 from vinebench.report.render import csv_text, latex, markdown
-from vinebench.report.style import protocol_title
 from vinebench.report.summary import Summary, summarise
 from vinebench.report.table import Table, without_intervals
-from vinebench.report.tables import PAPER_TABLES, TABLES, season_groups
+from vinebench.report.tables import PAPER_TABLES, TABLES
 
 MANIFEST = "report-manifest.json"
 STAGE_PREFIX = ".vinebench-report-"
@@ -82,8 +81,8 @@ def build_report(folders: Sequence[Path], out: Path, only: Sequence[str] | None 
     if "vineyard" in parts:
         tables += vineyard.tables(inputs)
     summary = summarise(inputs)
-    pending = waiting_figures(inputs, parts, summary)
-    figures = _figures(inputs, parts, summary) if set(formats) & set(FIGURE_FORMATS) else {}
+    pending = figure_parts.waiting_figures(inputs, parts, summary)
+    figures = figure_parts.figures(inputs, parts, summary) if set(formats) & set(FIGURE_FORMATS) else {}
     files = {name: os.path.relpath(Path(folder).resolve(), out.resolve()).replace(os.sep, "/")
              for name, folder in zip(source_names([Path(f) for f in folders]), folders)}
 
@@ -178,109 +177,6 @@ def _write_table(write, stem: str, table: Table, formats: Sequence[str]) -> None
     for fmt in TABLE_FORMATS:
         if fmt in formats:
             write(f"{stem}.{fmt}", renderers[fmt](table))
-
-
-def _figures(inputs: Inputs, parts: Sequence[str], summary: Summary) -> dict[str, list[Figure]]:
-    """The figures of each selected part, in report order."""
-    from vinebench.protocols.suites import SUITES
-
-    out: dict[str, list[Figure]] = {}
-    if summary.pairs and set(parts) & set(PAPER_TABLES):
-        out["summary"] = [Figure(TWIN_VS_PAPER, "The twin's numbers against the paper's, every "
-                                 "cell with both", figs.draw(figs.twin_vs_paper, summary.pairs))]
-    for part, suite_name in (("months", "paper_months"), ("packages", "paper_packages")):
-        if part not in parts:
-            continue
-        suite = SUITES[suite_name]
-        (paper_protocol,) = suite.protocols
-        group = out.setdefault(part, [])
-        groups = season_groups(paper_protocol)
-        labels = [label for label, _ in groups]
-        published = paper.seasons(part)
-        title = f"{protocol_title(paper_protocol)}: {', '.join(suite.methods)} as published"
-        group.append(Figure(f"heatmap-{paper_protocol}-paper", title, figs.draw(
-            figs.heatmap, title, [("paper", figs.season_matrices(None, labels, published))], groups)))
-        for entry in inputs.entries:
-            if entry.family != "seasonal" or not entry.protocol.endswith(f"_{part}"):
-                continue
-            groups = season_groups(entry.protocol)
-            labels = [label for label, _ in groups]
-            ours = figs.season_matrices(entry, labels, None)
-            rows = [("twin" if entry.synthetic else "ours", ours)]
-            if entry.spec in suite.methods and entry.protocol == paper_protocol:
-                theirs = figs.season_matrices(None, labels, published)
-                rows += [("paper", theirs), (f"{rows[0][0]}{figs.DIFFERENCE_SUFFIX}",
-                                             figs.difference(ours, theirs))]
-            title = f"{protocol_title(entry.protocol)}: {figs.describe(entry)}"
-            group.append(Figure(f"heatmap-{entry.protocol}-{entry.spec}-{entry.slug}", title,
-                                figs.draw(figs.heatmap, title, rows, groups)))
-    if "curves" in parts:
-        group = out.setdefault("curves", [])
-        by_protocol: dict[str, list] = {}
-        for entry in inputs.entries:
-            by_protocol.setdefault(entry.protocol, []).append(entry)
-        for protocol, entries in sorted(by_protocol.items()):
-            if len({e.spec for e in entries}) >= 2:
-                title = f"{protocol_title(protocol)}: Recall@N"
-                seasonal = all(e.family == "seasonal" for e in entries)
-                group.append(Figure(f"curves-{protocol}", title, figs.draw(
-                    figs.seasonal_curves if seasonal else figs.recall_curves, title, entries)))
-    if "design" in parts:
-        entries = _design_entries(inputs)
-        if entries:
-            (protocol,) = SUITES["paper_design"].protocols
-            title = f"{protocol_title(protocol)}: Recall@N of the design choices"
-            out.setdefault("design", []).append(
-                Figure("curves-design", title, figs.draw(figs.recall_curves, title, entries)))
-    if "budget" in parts:
-        out["budget"] = budget.figures(inputs)
-    if "vineyard" in parts:
-        out.update(vineyard.figures(inputs))
-    if "latency" in parts and inputs.latency:
-        out.setdefault("latency", []).append(
-            Figure("latency", "Embedding latency versus points per cloud",
-                   figs.draw(figs.latency, inputs.latency)))
-    return out
-
-
-TWIN_VS_PAPER = "twin-vs-paper"
-
-
-def _design_entries(inputs: Inputs) -> list:
-    from vinebench.protocols.suites import SUITES
-
-    suite = SUITES["paper_design"]
-    return [e for e in inputs.entries if e.spec in suite.methods and e.protocol in suite.protocols]
-
-
-def waiting_figures(inputs: Inputs, parts: Sequence[str], summary: Summary
-                    ) -> list[tuple[str, str]]:
-    """(figure, the records it waits for) of each figure the report cannot draw yet."""
-    from vinebench.protocols.suites import SUITES
-
-    have = {(e.spec, e.protocol) for e in inputs.entries}
-    out = []
-    if "design" in parts and not _design_entries(inputs):
-        suite = SUITES["paper_design"]
-        out.append(("curves-design (the paper's design-choice Recall@N figure)",
-                    f"records of {', '.join(suite.methods)} on {', '.join(suite.protocols)}"))
-    for part, suite_name in (("months", "paper_months"), ("packages", "paper_packages")):
-        suite = SUITES[suite_name]
-        missing = [(m, p) for m, p in suite.cells() if (m, p) not in have]
-        if part in parts and missing:
-            out.append((f"the {figs.DIFFERENCE} heatmap of {suite.methods[0]} on "
-                        f"{suite.protocols[0]}",
-                        "a record of " + ", ".join(f"{m} on {p}" for m, p in missing)))
-    found = budget.points(inputs)
-    if "budget" in parts and not budget.has_figure(found):
-        out.append((f"{budget.figure_name()} (the training budget study)",
-                    "the records " + ", ".join(budget.waiting_for(found))
-                    + f" (`vinebench suite run {budget.SUITE} --out results/twin`)"))
-    if "latency" in parts and not inputs.latency:
-        out.append(("latency", "a `vinebench bench latency` output in a results folder"))
-    if set(parts) & set(PAPER_TABLES) and not summary.pairs:
-        out.append((TWIN_VS_PAPER, "a record of a cell the paper publishes"))
-    return out
 
 
 def _report_markdown(inputs: Inputs, tables: Sequence[Table], figures: dict[str, list[Figure]],
