@@ -3,6 +3,9 @@
 Built-in entries are listed in `vinebench.methods.catalogue` and `vinebench.protocols.catalogue`.
 Third-party packages add entries through the entry-point groups `vinebench.methods` and
 `vinebench.protocols`; the entry point's name is the registered name and its value the target.
+
+`resolve_method(spec)` is how every command and module turns a method spec ('name' or
+'name+variant') into its entry and full config, and `ResolvedMethod.build()` how it builds one.
 """
 
 from __future__ import annotations

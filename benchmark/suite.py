@@ -75,7 +75,7 @@ def why_missing(spec: str) -> str | None:
     return None
 
 
-def learned(spec: str) -> bool:
+def is_learned(spec: str) -> bool:
     """Whether the method of a cell can run and is learned."""
     return why_missing(spec) is None and resolve_method(spec).learned
 
@@ -104,7 +104,7 @@ def training_sets_of(stores: dict[str, Path], preset: Preset) -> Callable[[Cell]
 
     def trainings(cell: Cell) -> list[str]:
         spec, proto = cell
-        if not learned(spec):
+        if not is_learned(spec):
             return []
         if proto not in hashes:
             p = protocol(proto)
@@ -139,7 +139,7 @@ def run_suite(name: str, data: list[Path], out: Path, overwrite: str = "missing"
     check_suite_training(training or {})
     variants = {spec: cell_variants(suite, spec, training)  # refusals before any cell runs
                 for spec in dict.fromkeys(spec for spec, _ in suite.cells())
-                if learned(spec)}
+                if is_learned(spec)}
     stores = stores_by_dataset(data)
     datasets = {proto: protocol(proto).dataset for proto in suite.protocols}
     cells = suite_cells(name, data, shard, preset)
@@ -208,7 +208,7 @@ def suite_status(name: str, out: Path) -> list[CellState]:
     suite = get_suite(name)
     states = []
     for spec, proto in suite.cells():
-        for variant, fields in (cell_variants(suite, spec, None) if learned(spec) else [("", {})]):
+        for variant, fields in (cell_variants(suite, spec, None) if is_learned(spec) else [("", {})]):
             tag = tag_of(fields.get("train_seed"), "auto", None,
                          fields.get("epochs") if fields.get("continued") else None)
             path = results.record_path(out, protocol(proto).dataset, proto, spec + tag)
