@@ -1,10 +1,11 @@
 """A result record's construction: the inputs its numbers depend on, its training and dataset
-documents, and the record itself (vinebench.results reads, checks and writes it)."""
+documents, and the record itself as a typed object (vinebench.results reads, checks and writes
+its document)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import PurePath
+from dataclasses import dataclass, field
+from pathlib import Path, PurePath
 from typing import TYPE_CHECKING
 
 from vinebench import results
@@ -124,32 +125,75 @@ def training_doc(trained: Trained | None, splits) -> dict | None:
     return doc
 
 
+@dataclass(frozen=True)
+class Record:
+    """A result record as a typed object (docs/records.md names each field). `to_json()` is the
+    document vinebench.results writes, its keys in the order they are written; `from_json` reads a
+    document back, the vineyard-aware fields (present when the run scored them) under `vineyard`;
+    `save` and `load` go through vinebench.results, which validates a record and keeps its detail
+    in the sidecar."""
+
+    method: dict
+    protocol: dict
+    dataset: dict
+    recall_at: list | None
+    recall_at_1pct: float | None
+    mrr: float | None
+    queries_evaluated: int
+    queries_skipped: int
+    pairs: int
+    pairs_without_matches: int
+    points_dropped_nonfinite: int
+    splits: list
+    prefixes: dict
+    timings: dict
+    provenance: dict
+    training: dict | None = None
+    vineyard: dict = field(default_factory=dict)
+    schema_version: int = results.SCHEMA_VERSION
+
+    def to_json(self) -> dict:
+        doc = {} if self.training is None else {"training": self.training}
+        doc["schema_version"] = self.schema_version
+        for name in _FIELDS:
+            doc[name] = getattr(self, name)
+        return {**doc, **self.vineyard}
+
+    @classmethod
+    def from_json(cls, doc: dict) -> Record:
+        known = {"training", "schema_version", *_FIELDS}
+        return cls(**{k: v for k, v in doc.items() if k in known},
+                   vineyard={k: v for k, v in doc.items() if k not in known})
+
+    def save(self, path: Path) -> None:
+        results.save(path, self.to_json())
+
+    @classmethod
+    def load(cls, path: Path) -> Record:
+        return cls.from_json(results.load(path))
+
+
+# The fields of a record between its schema version and the vineyard-aware fields, in order.
+_FIELDS = ("method", "protocol", "dataset", "recall_at", "recall_at_1pct", "mrr",
+           "queries_evaluated", "queries_skipped", "pairs", "pairs_without_matches",
+           "points_dropped_nonfinite", "splits", "prefixes", "timings", "provenance")
+
+
 def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: dict,
-                prov: dict, training: dict | None = None) -> dict:
+                prov: dict, training: dict | None = None) -> Record:
+    """The record of a run: its inputs, the evaluation's numbers, and how it was made."""
     full = evaluation.summary
     vineyard = ({} if evaluation.vineyard is None else
                 {**evaluation.vineyard.record_fields(inputs.protocol,
                                                      [s["label"] for s in evaluation.splits]),
                  "loop_closure_curve": evaluation.vineyard.curve})
-    return {**({"training": training} if training is not None else {}),
-        "schema_version": results.SCHEMA_VERSION,
-        "method": inputs.method,
-        "protocol": inputs.protocol,
-        "dataset": inputs.dataset,
-        "recall_at": full.recall_at,
-        "recall_at_1pct": full.recall_at_1pct,
-        "mrr": full.mrr,
-        "queries_evaluated": full.queries_evaluated,
-        "queries_skipped": full.queries_skipped,
-        "pairs": full.pairs,
-        "pairs_without_matches": full.pairs_without_matches,
-        "points_dropped_nonfinite": int(dropped),
-        "splits": evaluation.splits,
-        "prefixes": evaluation.prefixes,
-        "timings": timings,
-        "provenance": prov,
-        **vineyard,
-    }
+    return Record(method=inputs.method, protocol=inputs.protocol, dataset=inputs.dataset,
+                  recall_at=full.recall_at, recall_at_1pct=full.recall_at_1pct, mrr=full.mrr,
+                  queries_evaluated=full.queries_evaluated, queries_skipped=full.queries_skipped,
+                  pairs=full.pairs, pairs_without_matches=full.pairs_without_matches,
+                  points_dropped_nonfinite=int(dropped), splits=evaluation.splits,
+                  prefixes=evaluation.prefixes, timings=timings, provenance=prov,
+                  training=training, vineyard=vineyard)
 
 
 def same_inputs(record: dict, method: dict, protocol: dict, dataset: dict) -> list[str]:

@@ -135,8 +135,8 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
         timings["train_s"] = train_s
     record = make_record(inputs, evaluation, embedded.dropped, timings,
                          provenance(device_of(method), opts.seed), training_doc(trained, splits))
-    results.save(path, record)
-    return RunOutcome(path, record, reused=False)
+    record.save(path)
+    return RunOutcome(path, record.to_json(), reused=False)
 
 
 @dataclass(frozen=True)

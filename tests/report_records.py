@@ -66,7 +66,7 @@ def record(spec: str, protocol: str, splits: dict[str, list[tuple]], *, syntheti
                     code_hash="x")
     rec = make_record(inputs, Evaluation(summarise(all_pairs), split_docs, prefixes), 0,
                       {"total_s": 1.0}, dict(PROVENANCE))
-    return rec | extra
+    return rec.to_json() | extra
 
 
 def save(root: Path, rec: dict) -> Path:

@@ -49,7 +49,7 @@ def mirrored_record(store: DatasetStore) -> dict:
     evaluation = evaluate(table, splits, Descriptors(np.arange(len(table)), desc),
                           lambda db, q, k: rank(db, q, "euclidean", k), 2,
                           quiet=True, context=query_context(store, table))
-    return make_record(inputs, evaluation, 0, {"total_s": 1.0}, dict(PROVENANCE))
+    return make_record(inputs, evaluation, 0, {"total_s": 1.0}, dict(PROVENANCE)).to_json()
 
 
 @pytest.fixture

@@ -195,3 +195,19 @@ def test_a_pair_without_true_matches_is_kept_in_the_record_and_counted(tmp_path)
     assert rec["pairs"] == 4 and rec["pairs_without_matches"] == len(empty) == 2
     assert all(p["recall_at"] is None and p["recall_at_1pct"] is None for p in empty)
     assert results.load(tmp_path / "out" / "tempo-vine" / "tempo_livox_zones" / "random.json")
+
+
+def test_a_record_reads_back_as_the_typed_object_that_was_written(zone_store, tmp_path):
+    from vinebench.record import Record
+
+    done = run(RunOptions(method="random", protocol="tempo_livox_zones", data=zone_store,
+                          out=tmp_path / "out", quiet=True))
+    record = Record.load(done.path)
+    assert record.to_json() == done.record and list(record.to_json()) == list(done.record)
+    assert record.method["name"] == "random" and record.training is None
+    assert record.queries_evaluated == done.record["queries_evaluated"] > 0
+    assert "loop_closure_curve" in record.vineyard and "splits" not in record.vineyard
+    plain = {k: v for k, v in done.record.items() if k not in record.vineyard}
+    assert Record.from_json(plain).vineyard == {}
+    assert Record.from_json(plain).to_json() == plain
+
