@@ -138,7 +138,7 @@ class Trainable(Protocol):
       sensor frame, on the method's device; `augment` is None (no augmentation) or one callable
       per cloud, applied to the cloud's points in the method's normalised units;
     - `training_loss(options, quadruplets)`: its loss, (outputs, positives, negatives) -> scalar,
-      with the recipe's loss options (a vinebench.methods.losses.LossOptions) and, for a method
+      with the recipe's loss options (a vinebench.methods.training.LossOptions) and, for a method
       trained on quadruplet tuples, the recipe's QuadrupletSettings (None for pair batches); a
       method refuses the kind of batch it does not train on.
     """

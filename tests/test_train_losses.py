@@ -7,8 +7,9 @@ import math
 import pytest
 import torch
 
-from vinebench.methods.losses import (LossOptions, batch_hard_contrastive, descriptor_loss, matryoshka,
-                                    multi_descriptor_tsap, truncated_smooth_ap)
+from vinebench.methods.losses import (batch_hard_contrastive, descriptor_loss, matryoshka,
+                                      multi_descriptor_tsap, truncated_smooth_ap)
+from vinebench.methods.training import LossOptions
 
 
 def sig(x: float, tau: float) -> float:
