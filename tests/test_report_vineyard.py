@@ -16,6 +16,7 @@ from vinebench.eval.outcomes import ADJACENT_ROW, CLASSES, CORRECT
 from vinebench.registry import protocol as get_protocol
 from vinebench.report import vineyard
 from vinebench.report.build import build_report
+from vinebench.report.figures import describe
 from vinebench.report.inputs import collect
 from vinebench.eval.ranking import rank
 from vinebench.runner import Inputs, make_record, query_context
@@ -133,3 +134,16 @@ def test_a_record_made_before_the_scores_is_listed_without_numbers(tmp_path):
     assert row["r1"] == 75.0 and vineyard.OLDER in row["notes"]
     assert all(row.get(c) is None for c in CLASSES)
     assert vineyard.figures(inputs) == {}
+
+
+def test_a_variant_record_is_named_by_its_file_in_the_tables_and_figures(scored, tmp_path):
+    store, folder = scored
+    rec = results.load(next(folder.rglob("scan_context.json")))
+    results.save(results.record_path(folder, rec["dataset"]["name"], PROTOCOL,
+                                     "scan_context-epochs6"), rec)
+    inputs = collect([folder])
+    outcomes, radius, strata = vineyard.tables(inputs)
+    assert sorted(r["method"] for r in outcomes.rows) == ["scan_context", "scan_context-epochs6"]
+    assert sorted(r["method"] for r in radius.rows) == ["scan_context", "scan_context-epochs6"]
+    (variant,) = [e for e in inputs.entries if e.variant]
+    assert describe(variant).startswith("scan_context-epochs6 #")

@@ -66,7 +66,7 @@ def draw(build, *args):
 def describe(entry: Entry) -> str:
     data = "synthetic twin" if entry.synthetic else "real data"
     recipe = f", recipe {entry.recipe}" if entry.recipe not in (None, PAPER_RECIPE) else ""
-    return f"{entry.spec} {entry.ref} ({data}{recipe})"
+    return f"{entry.spec}{entry.variant} {entry.ref} ({data}{recipe})"
 
 
 def seasons_title(protocol: str) -> str:

@@ -70,7 +70,7 @@ def _outcomes(protocol: str, entries: Sequence[Entry]) -> Table:
         "only the queries whose first true match lies in the top 25."])
     for entry in entries:
         rec = entry.record
-        row = {"record": entry.ref, "method": entry.spec,
+        row = {"record": entry.ref, "method": entry.spec + entry.variant,
                "r1": rec["recall_at"][0] if rec.get("recall_at") else None,
                "mrr": rec.get("mrr"), "notes": ", ".join(entry.notes())}
         if _has_scores(entry):
@@ -102,7 +102,7 @@ def _radius(protocol: str, entries: Sequence[Entry]) -> Table:
     for entry in entries:
         if not _has_scores(entry):
             continue
-        row = {"record": entry.ref, "method": entry.spec}
+        row = {"record": entry.ref, "method": entry.spec + entry.variant}
         for r in RADII:
             cell = entry.record["radius_sweep"].get(f"{r:g}") or {}
             row[f"r1_{r:g}"], row[f"row_{r:g}"] = cell.get("recall_at_1"), cell.get("row_recall_at_1")
@@ -126,7 +126,7 @@ def _strata(protocol: str, entries: Sequence[Entry]) -> Table:
         gaps = sorted(strata.get("month_gap") or {}, key=int)
         for group, key in (*STRATA, *(("month_gap", g) for g in gaps)):
             cell = (strata.get(group) or {}).get(key) or {}
-            table.rows.append({"record": entry.ref, "method": entry.spec,
+            table.rows.append({"record": entry.ref, "method": entry.spec + entry.variant,
                                "stratum": f"{group.replace('_', ' ')} {key.replace('_', ' ')}",
                                "r1": cell.get("recall_at_1"), "r1pct": cell.get("recall_at_1pct"),
                                "row_r1": cell.get("row_recall_at_1"), "queries": cell.get("queries")})
