@@ -82,14 +82,18 @@ class RunOutcome:
 
 
 def open_data(data: Path | None, dataset: str, preset: Preset = PRESETS["default"],
-              verify: bool = True) -> DatasetStore:
+              verify: bool = True, sensor: str | None = None) -> DatasetStore:
     """The store at `data`, or else the synthetic twin of `dataset` at `preset` (built once into
-    the cache folder; see vinebench.synth)."""
+    the cache folder, with the scans of `sensor` alone when one is named; see vinebench.synth).
+    With `sensor` the store is seen as holding that sensor's scans only
+    (DatasetStore.for_sensors): what a protocol of one sensor reads, and keys its records by."""
+    sensors = None if sensor is None else (sensor,)
     if data is not None:
-        return DatasetStore.open(data, verify=verify)
+        store = DatasetStore.open(data, verify=verify)
+        return store if sensors is None else store.for_sensors(sensors)
     from vinebench.synth import default_store
 
-    return default_store(dataset, preset, verify=verify)
+    return default_store(dataset, preset, sensors=sensors, verify=verify)
 
 
 def run(opts: RunOptions) -> RunOutcome:
@@ -108,7 +112,8 @@ def _run_cell(cell: Cell, path: Path, opts: RunOptions, started: float) -> RunOu
     existing = _existing(path, opts.overwrite)
     method = build(cell, opts)
     plan = training_plan(cell, method, opts)
-    store = open_data(opts.data, cell.protocol.dataset, opts.preset, opts.verify)
+    store = open_data(opts.data, cell.protocol.dataset, opts.preset, opts.verify,
+                      cell.protocol.sensor)
     _check_dataset(cell.protocol, store)
     if existing is not None and opts.overwrite == "never":
         _check_kept(path, existing, record_inputs(cell, method, store), plan)

@@ -105,7 +105,7 @@ def training_sets_of(stores: dict[str, Path], preset: Preset) -> Callable[[Cell]
             return []
         if proto not in hashes:
             p = protocol(proto)
-            store = open_data(stores.get(p.dataset), p.dataset, preset)
+            store = open_data(stores.get(p.dataset), p.dataset, preset, sensor=p.sensor)
             hashes[proto] = [t.data.hash() for t in distinct_training_sets(p, store)]
         return [f"{spec} {h}" for h in hashes[proto]]
 

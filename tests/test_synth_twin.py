@@ -429,3 +429,35 @@ def test_tiny_twins_whole_deterministic_small_and_fast(tmp_path):
         assert size < 200e6
         assert seconds < 60
         assert a.table["campaign"].nunique() == 11
+
+
+@pytest.mark.integration
+def test_a_twin_built_for_one_sensor_gains_the_other_without_rebuilding_it(
+        tiny_twins_cache, tmp_path, monkeypatch, capfd):
+    from vinebench.data.store import DatasetStore
+    from vinebench.synth import default_store
+    from vinebench.synth.build import cache_key
+    from vinebench.synth.presets import preset
+
+    full = DatasetStore.open(tiny_twins_cache / "synth" / cache_key("tempo-vine", preset("tiny"), 0))
+    assert full.sensors == ("livox", "velodyne")
+    monkeypatch.setenv("VINEBENCH_CACHE", str(tmp_path / "cache"))
+    livox = default_store("tempo-vine", "tiny", 0, sensors=("livox",))
+    assert DatasetStore.open(livox.root).sensors == ("livox",)
+    assert livox.fingerprint == full.for_sensors(["livox"]).fingerprint
+    kept = {p.name: p.stat().st_ino for p in (livox.root / "scans").iterdir()}
+    capfd.readouterr()
+    velodyne = default_store("tempo-vine", "tiny", 0, sensors=("velodyne",))
+    assert "adding the velodyne scans" in capfd.readouterr().err
+    whole = DatasetStore.open(velodyne.root)
+    # the same twin as one built whole, the Livox scan files kept as they were (hard links)
+    assert whole.fingerprint == full.fingerprint
+    assert velodyne.fingerprint == full.for_sensors(["velodyne"]).fingerprint
+    now = {p.name: p.stat().st_ino for p in (whole.root / "scans").iterdir()}
+    assert kept and all(now[name] == ino for name, ino in kept.items())
+    source = whole.meta["source"]
+    assert source["sensors"] == ["velodyne", "livox"]
+    assert [b["sensors"] for b in source["builds"]] == [["livox"], ["velodyne"]]
+    assert default_store("tempo-vine", "tiny", 0).fingerprint == full.fingerprint
+    assert "building" not in capfd.readouterr().err
+    assert not [p for p in (tmp_path / "cache" / "synth").iterdir() if ".build-" in p.name]

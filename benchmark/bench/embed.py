@@ -138,7 +138,7 @@ def main(args) -> int:
     from vinebench.runner import open_data
     from vinebench.synth.presets import preset
 
-    store = open_data(args.data, args.dataset, preset(args.preset))
+    store = open_data(args.data, args.dataset, preset(args.preset), sensor=args.sensor)
     where = f"dataset store {store.root}"
     rows_of = pick_rows(store.table, args.sensor, args.scans, where)
     flops_per_s = matmul_flops_per_s()

@@ -99,7 +99,8 @@ def main(args) -> int:
     if nested and (nested[-1] != args.dim or list(nested) != sorted(set(nested))):
         raise VinebenchError(f"--nested {args.nested!r} must rise to --dim {args.dim}")
     proto = get_protocol(args.protocol)
-    store = open_data(args.data, proto.dataset, preset(args.preset), verify=False)
+    store = open_data(args.data, proto.dataset, preset(args.preset), verify=False,
+                      sensor=proto.sensor)
     table = proto.select(store.table)
     splits = proto.splits(table)
     row = {"protocol": args.protocol, **measure(store, table, splits, args.dim, nested,

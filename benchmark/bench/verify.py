@@ -53,7 +53,7 @@ def main(args) -> int:
         raise VinebenchError("--repeats must be at least 1")
     method_entry(parse_method_spec(args.method)[0])  # an unknown name before the twin is built
     proto = protocol(args.protocol)
-    store = open_data(args.data, proto.dataset, preset(args.preset))
+    store = open_data(args.data, proto.dataset, preset(args.preset), sensor=proto.sensor)
     table = proto.select(store.table)
     rows = store_rows(store, table["scan_id"].to_numpy())
     times: dict[str, list[float]] = {k: [] for k in (

@@ -29,7 +29,7 @@ def main(args) -> int:
 
     proto = protocol(args.protocol)
     check_target(args.out, args.format)
-    store = open_data(args.data, proto.dataset, preset(args.preset))
+    store = open_data(args.data, proto.dataset, preset(args.preset), sensor=proto.sensor)
     if args.format == "ids":
         table = proto.select(store.table)
         ids = evaluated_scan_ids(table, proto.splits(table))

@@ -26,7 +26,7 @@ def describe_main(args) -> int:
     from vinebench.synth.presets import preset
 
     proto = protocol(args.name)
-    store = open_data(args.data, proto.dataset, preset(args.preset))
+    store = open_data(args.data, proto.dataset, preset(args.preset), sensor=proto.sensor)
     doc = describe(proto, proto.select(store.table))
     doc["data"] = {"store": str(store.root), "fingerprint": store.fingerprint, "synthetic": store.synthetic}
     if args.json:

@@ -58,9 +58,10 @@ def main(args) -> int:
     group = process_group(resolve_device(device))
     say = print if group.main else (lambda text: None)
     try:
-        dataset = protocol(args.protocol).dataset
+        proto = protocol(args.protocol)
         outcomes = train_protocol(
-            args.method, args.protocol, lambda: open_data(args.data, dataset, preset(args.preset)),
+            args.method, args.protocol,
+            lambda: open_data(args.data, proto.dataset, preset(args.preset), sensor=proto.sensor),
             recipe=args.recipe, epochs=args.epochs, batch_size=args.batch_size, seed=args.seed,
             validation=args.validation, device=device, models=ModelStore(args.models),
             resume=args.resume, quiet=args.quiet, group=group, say=say)

@@ -24,8 +24,11 @@ Nothing here reads a twin's layout, so the labels exist for a real store as for 
    LATERAL_JUMP_M) and within its rows is in it.
 
 Every scan is then `in_row` (with its pass and inter-row), `headland`, or `unknown`: the scans of
-a run in which no pass is found (a few scans, a stationary run) get no made-up label. Labels are
-cached under the cache folder, keyed by the store's fingerprint and LABEL_VERSION.
+a run in which no pass is found (a few scans, a stationary run) get no made-up label. Each sensor's
+scans are labelled from that sensor's runs alone, so a scan's labels are the same whether or not
+the store also holds another sensor's scans (inter-row ids are numbered per sensor, then offset
+past the ids of the sensors before it). Labels are cached under the cache folder, keyed by the
+store's fingerprint and LABEL_VERSION.
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ HEADING_WINDOW_M = 5.0
 MIN_PASS_M = 10.0
 ROW_GAP_M = 1.0
 ROW_END_MARGIN_M = 3.0
-LABEL_VERSION = 1   # bump when a change alters the labels (it keys their cache)
+LABEL_VERSION = 2   # bump when a change alters the labels (it keys their cache)
 PLACES = ("in_row", "headland", "unknown")
 IN_ROW, HEADLAND, UNKNOWN = 0, 1, 2
 NO_ROW = -1
@@ -63,6 +66,7 @@ class SectionAxis:
     bearing: float
     origin: tuple[float, float]
     inter_rows: list[int] = field(default_factory=list)   # the ids of its inter-rows
+    sensor: str = ""                                      # whose runs it was found from
 
 
 @dataclass(frozen=True)
@@ -191,7 +195,33 @@ def _groups(offsets: np.ndarray) -> np.ndarray:
 
 
 def label_table(table: pd.DataFrame) -> RowLabels:
-    """Row labels of every scan of `table` (a store's index table), as the module doc says."""
+    """Row labels of every scan of `table` (a store's index table), as the module doc says:
+    each sensor's scans from its own runs."""
+    sensors = sorted(set(table["sensor"].astype(str)))
+    if len(sensors) <= 1:
+        return _label_sensor(table, sensors[0] if sensors else "")
+    n = len(table)
+    out = RowLabels(table["scan_id"].astype(str).to_numpy(), np.full(n, UNKNOWN, np.int8),
+                    np.full(n, NO_ROW, np.int32), np.full(n, NO_ROW, np.int32), np.full(n, np.nan),
+                    np.full(n, np.nan), np.full(n, np.nan), [], [])
+    offset = 0
+    for sensor in sensors:
+        rows = np.flatnonzero(table["sensor"].astype(str).to_numpy() == sensor)
+        part = _label_sensor(table.iloc[rows].reset_index(drop=True), sensor)
+        ids = part.inter_row
+        out.inter_row[rows] = np.where(ids == NO_ROW, NO_ROW, ids + offset)
+        for name in ("place", "pass_index", "along", "lateral", "heading"):
+            getattr(out, name)[rows] = getattr(part, name)
+        out.axes.extend(SectionAxis(a.site, a.section, a.bearing, a.origin,
+                                    [i + offset for i in a.inter_rows], a.sensor)
+                        for a in part.axes)
+        out.unknown_runs.extend(part.unknown_runs)
+        offset += sum(len(a.inter_rows) for a in part.axes)
+    return out
+
+
+def _label_sensor(table: pd.DataFrame, sensor: str) -> RowLabels:
+    """Row labels of the scans of `table`, all of one sensor's runs."""
     n = len(table)
     xy = table[["easting", "northing"]].to_numpy(np.float64)
     times = table["timestamp"].to_numpy(np.float64)
@@ -232,7 +262,7 @@ def label_table(table: pd.DataFrame) -> RowLabels:
                 after = rows[b + 1:passes[p + 1][0] + 1] if p + 1 < len(passes) else None
                 found.append((rows[a:b + 1], before, after))
         if not found:
-            axes.append(SectionAxis(site, section, _bearing(axis), tuple(origin)))
+            axes.append(SectionAxis(site, section, _bearing(axis), tuple(origin), [], sensor))
             continue
         offsets = np.array([np.median(lateral[r]) for r, _, _ in found])
         group = _groups(offsets)
@@ -256,7 +286,8 @@ def label_table(table: pd.DataFrame) -> RowLabels:
                    & (along[loose] >= lo_hi[:, 0]) & (along[loose] <= lo_hi[:, 1]))
         place[loose[on_line]] = IN_ROW
         inter_row[loose[on_line]] = np.asarray(ids)[nearest[on_line]]
-        axes.append(SectionAxis(site, section, _bearing(axis), tuple(map(float, origin)), ids))
+        axes.append(SectionAxis(site, section, _bearing(axis), tuple(map(float, origin)), ids,
+                                sensor))
     return RowLabels(table["scan_id"].astype(str).to_numpy(), place, inter_row, pass_index,
                      along, lateral, heading, axes, unknown_runs)
 
@@ -346,7 +377,7 @@ def _from_file(path) -> RowLabels | None:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             axes = [SectionAxis(a["site"], a["section"], a["bearing"], tuple(a["origin"]),
-                                list(a["inter_rows"])) for a in meta["axes"]]
+                                list(a["inter_rows"]), a["sensor"]) for a in meta["axes"]]
             return RowLabels(z["scan_id"], z["place"], z["inter_row"], z["pass_index"], z["along"],
                              z["lateral"], z["heading"], axes, list(meta["unknown_runs"]))
     except (OSError, KeyError, ValueError):
@@ -380,8 +411,9 @@ def summary(table: pd.DataFrame, labels: RowLabels) -> dict:
     """Per section its row bearing and inter-rows; per run its passes, inter-rows, headland and
     unknown shares (percent of its scans)."""
     names = labels.inter_row_names()
-    sections = [{"site": a.site, "section": a.section, "row_bearing_deg": round(a.bearing, 2),
-                 "inter_rows": len(a.inter_rows)} for a in labels.axes]
+    sections = [{"site": a.site, "section": a.section, "sensor": a.sensor,
+                 "row_bearing_deg": round(a.bearing, 2), "inter_rows": len(a.inter_rows)}
+                for a in labels.axes]
     runs = []
     for key, rows in _runs(table):
         place = labels.place[rows]
@@ -399,8 +431,9 @@ def summary(table: pd.DataFrame, labels: RowLabels) -> dict:
 def summary_text(doc: dict) -> str:
     from tabulate import tabulate
 
-    head = "\n".join(f"{s['site']}/{s['section']}: rows at {s['row_bearing_deg']:.1f} deg, "
-                     f"{s['inter_rows']} inter-rows" for s in doc["sections"])
+    head = "\n".join(f"{s['site']}/{s['section']} ({s['sensor']}): rows at "
+                     f"{s['row_bearing_deg']:.1f} deg, {s['inter_rows']} inter-rows"
+                     for s in doc["sections"])
     rows = [{"run": r["run"], "scans": r["scans"], "passes": r["passes"],
              "inter-rows": len(r["inter_rows"]), "headland %": r["headland_pct"],
              "unknown %": r["unknown_pct"]} for r in doc["runs"]]

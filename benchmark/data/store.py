@@ -98,13 +98,15 @@ class DatasetStore:
     """A read-only view of one version of a store folder (see the module doc)."""
 
     def __init__(self, root: Path, meta: dict, table: pd.DataFrame, arrays: dict[str, np.ndarray],
-                 verify: bool = True, file_stats: dict[str, os.stat_result] | None = None):
+                 verify: bool = True, file_stats: dict[str, os.stat_result] | None = None,
+                 index_bytes: bytes | None = None):
         self.root = root
         self.meta = meta
         self.table = table
         self.verify = verify
         self._arrays = arrays
         self.file_stats = file_stats or {}  # each scan file's os.stat as it was opened
+        self._index_bytes = index_bytes     # the index as the store holds it (for for_sensors)
 
     @property
     def dataset(self) -> str:
@@ -122,6 +124,36 @@ class DatasetStore:
     def schema(self) -> int:
         return int(self.meta["schema"])
 
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.table["sensor"])))
+
+    def for_sensors(self, sensors: Iterable[str]) -> "DatasetStore":
+        """This store seen as a store of only the scans of `sensors`: those rows of the index,
+        their scan files, and the fingerprint that a store holding just them has (the index is
+        sorted, so its rows of those sensors are, byte for byte, such a store's index). A record
+        made on one sensor's scans thus keys the same data whether or not the store also holds
+        another sensor's. Itself when it holds no other sensor's scans, or none of these (the
+        protocol that asked then says what is missing)."""
+        held = set(self.table["sensor"])
+        wanted = held & set(sensors)
+        if not wanted or wanted == held:
+            return self
+        keep = self.table["sensor"].isin(wanted).to_numpy()
+        lines = self._index_bytes.split(b"\n")
+        header, rows = lines[0], lines[1:1 + len(keep)]
+        if len(rows) != len(keep) or lines[1 + len(keep):] not in ([], [b""]):
+            raise DataError(f"the index of store {self.root} does not hold one line per scan: "
+                            "the store is damaged; re-create it")
+        part_bytes = b"\n".join([header] + [r for r, k in zip(rows, keep) if k] + [b""])
+        table = self.table[keep].reset_index(drop=True)
+        paths = set(table["path"])
+        meta = {**self.meta, "fingerprint": fingerprint_of(part_bytes), "scans": int(len(table)),
+                "whole_store_fingerprint": self.fingerprint}
+        return DatasetStore(self.root, meta, table,
+                            {k: v for k, v in self._arrays.items() if k in paths}, self.verify,
+                            {k: v for k, v in self.file_stats.items() if k in paths}, part_bytes)
+
     @classmethod
     def open(cls, root: Path | str, *, verify: bool = True) -> "DatasetStore":
         """Open the store's current version. `verify=False` skips the per-scan checksums of
@@ -130,10 +162,11 @@ class DatasetStore:
         _check_folder(root)
         for _ in range(_OPEN_TRIES):
             try:
-                meta, table = read_index(root)
+                meta, data = _read_index_bytes(root)
+                table = parse_index(data, root / meta["index"], root, meta["schema"])
                 stats: dict[str, os.stat_result] = {}
                 arrays = _open_scan_files(root, table, meta["schema"], stats)
-                return cls(root, meta, table, arrays, verify, stats)
+                return cls(root, meta, table, arrays, verify, stats, data)
             except _Gone:
                 continue
         raise DataError(f"dataset store {root} kept changing while it was opened: another "
@@ -206,6 +239,12 @@ def read_meta(root: Path) -> dict:
 def read_index(root: Path) -> tuple[dict, pd.DataFrame]:
     """(store.json, index table) of the store's current version, the index verified against
     the fingerprint that store.json records."""
+    meta, data = _read_index_bytes(root)
+    return meta, parse_index(data, root / meta["index"], root, meta["schema"])
+
+
+def _read_index_bytes(root: Path) -> tuple[dict, bytes]:
+    """(store.json, the index file's bytes), verified against the recorded fingerprint."""
     meta = read_meta(root)
     index_path = root / meta["index"]
     try:
@@ -224,7 +263,7 @@ def read_index(root: Path) -> tuple[dict, pd.DataFrame]:
                         f"{root / STORE_FILE} ({where_they_differ(actual, meta['fingerprint'])}): "
                         "the file is damaged or was changed; restore it or re-create the store "
                         f"(`vinebench data verify {root}` checks the whole store)")
-    return meta, parse_index(data, index_path, root, meta["schema"])
+    return meta, data
 
 
 def where_they_differ(actual: str, recorded: str) -> str:

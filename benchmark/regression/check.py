@@ -98,10 +98,14 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
     baselines = Path(baselines) if baselines is not None else Path(root) / "regression"
     out = CheckResult()
     datasets = {cell.protocol: protocol(cell.protocol).dataset for cell in grid}
+    # a twin per dataset and sensor: a record keys the scans of its protocol's sensor only
+    parts = {cell.protocol: (datasets[cell.protocol], protocol(cell.protocol).sensor)
+             for cell in grid}
     paths = {cell: baseline_path(baselines, datasets[cell.protocol], cell) for cell in grid}
     kept, unreadable = _baselines(baselines)
     misplaced = [] if update else _misplaced(kept, paths)
-    twins = {ds: _twin(ds, (data or {}).get(ds)) for ds in sorted(set(datasets.values()))}
+    twins = {part: _twin(*part, (data or {}).get(part[0]))
+             for part in sorted(set(parts.values()), key=str)}
     if not update:
         out.other_twin, out.notes = _other_twins(kept, twins, baselines)
         if not kept and not unreadable:
@@ -114,7 +118,7 @@ def run_check(root: Path = Path("results"), baselines: Path | None = None, updat
                              + [f"{p}: the baseline of no cell of the grid"
                                 for p in sorted(set(kept) - set(paths.values()))])
     if update or (kept and not out.other_twin):
-        fresh = _run_grid(grid, twins, datasets, quiet)
+        fresh = _run_grid(grid, twins, parts, quiet)
         out.cells = {cell.name: (kept.get(paths[cell]), record, seconds)
                      for cell, (record, seconds) in fresh.items()}
         for cell, (new, _) in fresh.items():
@@ -195,18 +199,23 @@ def _baselines(folder: Path) -> tuple[dict[Path, dict], list[Path]]:
     return kept, unreadable
 
 
-def _twin(dataset: str, data: Path | None) -> tuple[Path, str, object]:
-    """The store a dataset's cells run on: (folder, fingerprint, generator version)."""
+def _twin(dataset: str, sensor: str | None, data: Path | None) -> tuple[Path, str, object]:
+    """The store the cells of a dataset's sensor run on: (folder, the fingerprint of that
+    sensor's scans, generator version)."""
     from vinebench.runner import open_data
     from vinebench.synth.presets import PRESETS
 
-    store = open_data(data, dataset, PRESETS[PRESET])
+    store = open_data(data, dataset, PRESETS[PRESET], sensor=sensor)
     return store.root, store.fingerprint, (store.meta.get("source") or {}).get("version")
 
 
 def _twin_of(record: dict) -> tuple[str, object]:
     ds = record["dataset"]
     return ds["fingerprint"], (ds.get("source") or {}).get("version")
+
+
+def _sensor_of(record: dict) -> str | None:
+    return (record["protocol"].get("config") or {}).get("sensor")
 
 
 def _cpu_of(record: dict) -> str | None:
@@ -222,29 +231,31 @@ def _other_twins(kept: dict[Path, dict], twins: dict[str, tuple], baselines: Pat
 
     here = cpu()
     failures, notes = [], []
-    for dataset, (_, fingerprint, version) in twins.items():
-        theirs = {(*_twin_of(r), _cpu_of(r)) for r in kept.values() if r["dataset"]["name"] == dataset}
+    for (dataset, sensor), (_, fingerprint, version) in twins.items():
+        theirs = {(*_twin_of(r), _cpu_of(r)) for r in kept.values()
+                  if (r["dataset"]["name"], _sensor_of(r)) == (dataset, sensor)}
+        name = f"{dataset} ({sensor})" if sensor else dataset
         others = sorted({t for t in theirs if t[:2] != (fingerprint, version)}, key=str)
         foreign = [t for t in others if t[1] == version and t[2] != here]
         refused = [t for t in others if t not in foreign]
         if refused:
             was = "; ".join(f"fingerprint {f}, generator version {v}"
                             for f, v in sorted({t[:2] for t in refused}, key=str))
-            failures.append(f"the baselines of {dataset} in {baselines} were made on another {PRESET} "
+            failures.append(f"the baselines of {name} in {baselines} were made on another {PRESET} "
                             f"twin ({was}) than this vinebench builds (fingerprint {fingerprint}, "
                             f"generator version {version}): refresh them with `{UPDATE}` and commit "
                             f"{baselines}")
         elif foreign:
             was = "; ".join(f"fingerprint {f[:12]} on {c or 'a processor not recorded'}"
                             for f, _, c in foreign)
-            notes.append(f"the baselines of {dataset} were made on another processor ({was}); the "
+            notes.append(f"the baselines of {name} were made on another processor ({was}); the "
                          f"{PRESET} twin of the same generator version {version} built here on {here} "
                          f"has fingerprint {fingerprint[:12]}: the cells are compared on it, learned "
                          f"ones within {CROSS_CPU_TOLERANCE:g} recall points")
     return failures, notes
 
 
-def _run_grid(grid: Sequence[GridCell], twins: dict[str, tuple], datasets: dict[str, str],
+def _run_grid(grid: Sequence[GridCell], twins: dict[tuple, tuple], parts: dict[str, tuple],
               quiet: bool) -> dict[GridCell, tuple[dict, float]]:
     """Each cell's record, made anew in a temporary folder, and the seconds it took."""
     import torch
@@ -266,7 +277,7 @@ def _run_grid(grid: Sequence[GridCell], twins: dict[str, tuple], datasets: dict[
                              "models": Path(tmp) / "models"} if learned else {})
                 t0 = time.perf_counter()
                 res = run(RunOptions(method=cell.method, protocol=cell.protocol,
-                                     data=twins[datasets[cell.protocol]][0], out=Path(tmp) / "runs",
+                                     data=twins[parts[cell.protocol]][0], out=Path(tmp) / "runs",
                                      preset=PRESETS[PRESET], overwrite="always", quiet=True,
                                      cache=False, say=lambda s: None, **training))
                 fresh[cell] = (results.load(res.path), time.perf_counter() - t0)

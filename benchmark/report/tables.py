@@ -161,23 +161,23 @@ OTHER_TWIN = "another twin"
 
 
 def flag_fingerprints(table: Table) -> Table:
-    """Note the rows whose record was made on another twin (dataset fingerprint) than the table's
-    twin of that dataset: the one most of its twin records were made on (on a tie, the twin of
-    the first of them)."""
-    counts: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+    """Note the rows whose record was made on another twin (dataset fingerprint: of the scans of
+    the protocol's sensor) than the table's twin of that dataset and sensor: the one most of its
+    twin records were made on (on a tie, the twin of the first of them)."""
+    counts: dict[tuple[str, str], dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for row in table.rows:
         entry = row.get("_entry")
         if entry is not None and entry.synthetic:
-            counts[entry.dataset][str(entry.record["dataset"]["fingerprint"])] += 1
+            counts[entry.dataset, entry.sensor][str(entry.record["dataset"]["fingerprint"])] += 1
     usual = {ds: max(fps, key=lambda fp: fps[fp]) for ds, fps in counts.items()}
     for row in table.rows:
         entry = row.get("_entry")
         if entry is None or not entry.synthetic:
             continue
         fingerprint = str(entry.record["dataset"]["fingerprint"])
-        if fingerprint != usual[entry.dataset]:
-            flag = (f"{OTHER_TWIN}: fingerprint {fingerprint[:12]}, not this table's "
-                    f"{usual[entry.dataset][:12]}")
+        theirs = usual[entry.dataset, entry.sensor]
+        if fingerprint != theirs:
+            flag = f"{OTHER_TWIN}: fingerprint {fingerprint[:12]}, not this table's {theirs[:12]}"
             row["notes"] = ", ".join(n for n in (row.get("notes"), flag) if n)
     return table
 

@@ -237,10 +237,12 @@ def failure_positions(entry: Entry) -> tuple[np.ndarray, np.ndarray, tuple] | No
     if not (root / "store.json").is_file():
         return None
     try:
+        proto = get_protocol(entry.protocol)
         store = DatasetStore.open(root, verify=False)
+        if proto.sensor is not None:
+            store = store.for_sensors([proto.sensor])
         if store.fingerprint != rec["dataset"]["fingerprint"]:
             return None
-        proto = get_protocol(entry.protocol)
         table = proto.select(store.table)
         splits = proto.splits(table)
     except (VinebenchError, OSError):

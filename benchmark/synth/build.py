@@ -23,7 +23,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from vinebench.atomic import build_dir, new_folder
-from vinebench.data.store import STORE_FILE, DatasetStore
+from vinebench.data.store import LOCK_FILE, STORE_FILE, DatasetStore
 from vinebench.errors import DataError
 from vinebench.locks import exclusive
 from vinebench.paths import cache_dir, writable_cache_dir
@@ -160,10 +160,21 @@ def _stamp_source(store_root: Path, source: dict) -> None:
                                           "source": {**source, "ingest": meta.get("source", {})}})
 
 
-def source_info(dataset: str, p: Preset, seed: int) -> dict:
+def _unstamp_source(store_root: Path) -> None:
+    """Give the store back the source its ingest wrote (which a further ingest reads and
+    extends), before sensors are added to it; `_stamp_source` then tells both builds."""
+    from vinebench.data.store_write import update_meta
+
+    update_meta(store_root, lambda meta: {**meta, "source": (meta.get("source") or {}).get(
+        "ingest", {})})
+
+
+def source_info(dataset: str, p: Preset, seed: int,
+                sensors: tuple[str, ...] | None = None) -> dict:
     config = {k: v for k, v in asdict(p).items() if k != "description"}
     return {"kind": "synthetic twin", "generator": GENERATOR, "version": GENERATOR_VERSION,
             "dataset": dataset, "preset": p.name, "seed": int(seed),
+            "sensors": list(_sensors(dataset, sensors)),
             "preset_config": json.loads(json.dumps(config, allow_nan=False)),
             "step_m": {s: p.step[s] for s in SENSORS[dataset]},
             "resolution": {s: p.resolution_of(s) for s in SENSORS[dataset]}, "frames": p.frames}
@@ -206,18 +217,49 @@ def build(dataset: str, out: Path, p: Preset, seed: int = 0, *,
         raise DataError(f"preset {p.name!r} records no campaign of {dataset}")
     written.sort(key=lambda r: r["bag"])
     total = time.perf_counter() - t0
-    info = {**source_info(dataset, p, seed), "runs": len(written),
+    info = {**source_info(dataset, p, seed, sensors), "runs": len(written),
             "campaigns": None if only is None else sorted(only),
             "frames_written": {s: sum(r["frames"].get(s, 0) for r in written)
-                               for s in SENSORS[dataset]},
+                               for s in _sensors(dataset, sensors)},
             "seconds": round(total, 2), "ingest_s": round(ingest_s, 2),
             "bags_kept": bool(keep_bags)}
+    doc = {**info, "written": written, "ingest": reports}
+    earlier = _earlier_build(out / "store")
+    if earlier is not None:   # sensors added to a twin: the store's source tells both builds
+        info, doc = _added(earlier, info), _added(earlier, doc)
     _stamp_source(out / "store", info)
-    (out / "synth.json").write_text(json.dumps({**info, "written": written, "ingest": reports},
-                                               indent=2, allow_nan=False) + "\n")
+    (out / "synth.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     if not keep_bags:
         shutil.rmtree(bag_root, ignore_errors=True)
     return info
+
+
+def _earlier_build(store_root: Path) -> dict | None:
+    """What an earlier build wrote into the store that this build adds sensors to (its
+    synth.json), or None for a new store."""
+    try:
+        return json.loads((store_root / "synth.json").read_text())
+    except FileNotFoundError:
+        return None
+
+
+def _added(earlier: dict, new: dict) -> dict:
+    """The description of a twin built as `earlier`, then given the sensors of `new`."""
+    sensors = set(earlier.get("sensors") or ()) | set(new["sensors"])
+    out = {**new, "sensors": [s for s in SENSORS[new["dataset"]] if s in sensors],
+           "runs": earlier.get("runs", 0) + new["runs"],
+           "frames_written": {**earlier.get("frames_written", {}), **new["frames_written"]},
+           "seconds": round(earlier.get("seconds", 0) + new["seconds"], 2),
+           "ingest_s": round(earlier.get("ingest_s", 0) + new["ingest_s"], 2),
+           "builds": [*earlier.get("builds", [_build_of(earlier)]), _build_of(new)]}
+    for key in ("written", "ingest"):
+        if key in new:
+            out[key] = [*earlier.get(key, []), *new[key]]
+    return out
+
+
+def _build_of(info: dict) -> dict:
+    return {k: info.get(k) for k in ("sensors", "runs", "seconds", "ingest_s")}
 
 
 def generate(dataset: str, out: Path | str, preset: Preset | str = "default", seed: int = 0, *,
@@ -244,49 +286,88 @@ def _build_folder(parent: Path, prefix: str) -> Path:
     return build_dir(parent, prefix, "the synthetic twin")
 
 
-def _valid(target: Path, dataset: str, p: Preset, seed: int) -> bool:
+def _held(target: Path, dataset: str, p: Preset, seed: int) -> tuple[str, ...] | None:
+    """The sensors whose scans the cached twin at `target` holds, or None when it is not a
+    complete twin of (dataset, preset, seed) of this generator version. A twin built before
+    builds could leave sensors out holds them all."""
     try:
         meta = json.loads((target / STORE_FILE).read_text())
     except (OSError, ValueError):
-        return False
+        return None
     src = meta.get("source") or {}
     want = source_info(dataset, p, seed)
-    return (meta.get("dataset") == dataset and src.get("generator") == GENERATOR
+    if not (meta.get("dataset") == dataset and src.get("generator") == GENERATOR
             and src.get("version") == GENERATOR_VERSION and src.get("preset") == p.name
-            and src.get("seed") == int(seed) and src.get("preset_config") == want["preset_config"])
+            and src.get("seed") == int(seed) and src.get("preset_config") == want["preset_config"]):
+        return None
+    held = src.get("sensors", SENSORS[dataset])
+    return tuple(s for s in SENSORS[dataset] if s in held)
 
 
 def default_store(dataset: str, preset: Preset | str = "default", seed: int = 0, *,
-                  verify: bool = True) -> DatasetStore:
-    """The synthetic twin of `dataset` at `preset`, built once into the cache and reused
-    (`verify`: as DatasetStore.open's)."""
+                  sensors: tuple[str, ...] | None = None, verify: bool = True) -> DatasetStore:
+    """The synthetic twin of `dataset` at `preset` with the scans of `sensors` (all the dataset's
+    by default), built once into the cache and reused (`verify`: as DatasetStore.open's). The
+    cached twin holds the sensors some command asked for: a sensor it lacks is simulated and
+    added when a command asks for it, into a copy of the twin that hard-links the scans it
+    holds, renamed into place; the scans it held stay as they were. With `sensors` the store is
+    seen as holding only theirs (DatasetStore.for_sensors), so its fingerprint is the same
+    whichever other sensors the cached twin also holds."""
     _check(dataset)
     p = get_preset(preset)
+    wanted = _sensors(dataset, sensors)
     base = cache_dir() / "synth"
     key = cache_key(dataset, p, seed)
     target = base / key
-    if _valid(target, dataset, p, seed):
-        return DatasetStore.open(target, verify=verify)
-    writable_cache_dir()  # the twin is built there: refuse an unwritable cache before any work
-    base.mkdir(parents=True, exist_ok=True)
-    with exclusive(base / f".{key}.lock", f"the {dataset} twin that another process is building"):
-        if _valid(target, dataset, p, seed):  # a concurrent builder finished meanwhile
-            return DatasetStore.open(target, verify=verify)
-        for stale in base.glob(f".{key}.build-*"):   # an interrupted build's leftovers
-            shutil.rmtree(stale, ignore_errors=True)
-        if target.exists():                          # not a complete twin of this key
-            shutil.rmtree(target)
-        tmp = _build_folder(base, f".{key}.build-")
-        try:
-            import sys
+    held = _held(target, dataset, p, seed)
+    if held is None or set(wanted) - set(held):
+        writable_cache_dir()  # the twin is built there: refuse an unwritable cache before any work
+        base.mkdir(parents=True, exist_ok=True)
+        with exclusive(base / f".{key}.lock", f"the {dataset} twin that another process is building"):
+            held = _held(target, dataset, p, seed)  # a concurrent builder may have finished
+            if held is None or set(wanted) - set(held):
+                _build_into_cache(dataset, p, seed, base, key, held or (), wanted)
+    store = DatasetStore.open(target, verify=verify)
+    return store if sensors is None else store.for_sensors(wanted)
 
-            # Said on stderr whether it is a terminal or a log (nohup, a batch job, CI), where the
-            # progress bar then writes a line every half minute.
-            print(f"vinebench: building the synthetic {dataset} twin (preset {p.name}, seed "
-                  f"{seed}) into {target}; this happens once", file=sys.stderr, flush=True)
-            build(dataset, tmp, p, seed, keep_bags=False)
-            (tmp / "synth.json").replace(tmp / "store" / "synth.json")
-            os.replace(tmp / "store", target)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    return DatasetStore.open(target, verify=verify)
+
+def _build_into_cache(dataset: str, p: Preset, seed: int, base: Path, key: str,
+                      held: tuple[str, ...], wanted: tuple[str, ...]) -> None:
+    """Build the twin `key` with the sensors `wanted` lacks from `held` (the sensors the cached
+    twin already holds, which are kept: hard-linked into the new build), then rename it into
+    place. Called with the twin's lock held."""
+    import sys
+
+    target = base / key
+    for stale in base.glob(f".{key}.build-*"):   # an interrupted build's leftovers
+        shutil.rmtree(stale, ignore_errors=True)
+    if not held and target.exists():             # not a complete twin of this key
+        shutil.rmtree(target)
+    missing = tuple(s for s in wanted if s not in held)
+    tmp = _build_folder(base, f".{key}.build-")
+    previous = None
+    try:
+        if held:
+            shutil.copytree(target, tmp / "store", copy_function=os.link,
+                            ignore=shutil.ignore_patterns(LOCK_FILE))
+            _unstamp_source(tmp / "store")
+            said = (f"adding the {', '.join(missing)} scans to the synthetic {dataset} twin "
+                    f"(preset {p.name}, seed {seed}) in {target}, which holds the "
+                    f"{', '.join(held)} scans")
+        else:
+            said = (f"building the synthetic {dataset} twin (preset {p.name}, seed {seed}"
+                    f"{'' if missing == SENSORS[dataset] else ', ' + ', '.join(missing) + ' scans'}) "
+                    f"into {target}")
+        # Said on stderr whether it is a terminal or a log (nohup, a batch job, CI), where the
+        # progress bar then writes a line every half minute.
+        print(f"vinebench: {said}; this happens once", file=sys.stderr, flush=True)
+        build(dataset, tmp, p, seed, keep_bags=False, sensors=missing)
+        (tmp / "synth.json").replace(tmp / "store" / "synth.json")
+        if held:
+            previous = _build_folder(base, f".{key}.build-")
+            os.replace(target, previous / "store")
+        os.replace(tmp / "store", target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if previous is not None:
+            shutil.rmtree(previous, ignore_errors=True)

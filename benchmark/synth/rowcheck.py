@@ -32,9 +32,12 @@ def true_inter_rows(table, dataset: str, seed: int = 0) -> np.ndarray:
 
 def check(table, labels: RowLabels, dataset: str, seed: int = 0) -> dict:
     """`in_row_correct_pct`: of the scans truly in an inter-row, the share labelled in_row with
-    the estimated inter-row matched to theirs; `headland_correct_pct`: of the scans truly on the
-    headland, the share labelled headland; with the counts."""
+    the estimated inter-row matched to theirs (one to one, per sensor: each sensor's scans are
+    labelled from its own runs); `headland_correct_pct`: of the scans truly on the headland, the
+    share labelled headland; with the counts."""
     truth = true_inter_rows(table, dataset, seed)
+    sensor = np.unique(table["sensor"].astype(str).to_numpy(), return_inverse=True)[1]
+    truth = np.where(truth >= 0, truth + sensor * (int(truth.max()) + 1), truth)
     est = np.where(labels.place == IN_ROW, labels.inter_row, -1)
     pairs, counts = np.unique(np.c_[est, truth][(est >= 0) & (truth >= 0)], axis=0,
                               return_counts=True)
