@@ -201,7 +201,7 @@ def test_baselines_of_another_twin_say_so_instead_of_listing_cells(zone_store, t
     res = mini_check(zone_store, root)
     assert not res.ok and res.moved == [] and res.cells == {} and res.unmatched == []
     (message,) = res.other_twin
-    assert message.startswith(f"the baselines of tempo-vine in {root / 'regression'} were made on "
+    assert message.startswith(f"the baselines of tempo-vine (livox) in {root / 'regression'} were made on "
                               "another tiny twin (fingerprint 0123456789abcdef0123456789abcdef, "
                               "generator version 0) than "
                               "this vinebench builds (fingerprint ")
