@@ -218,7 +218,7 @@ def test_a_fingerprint_from_another_processor_is_a_note_and_the_cells_are_compar
     res = mini_check(zone_store, root)
     assert res.ok and res.other_twin == [] and list(res.cells) == [CELL.name]
     (note,) = res.notes
-    assert note.startswith("the baselines of tempo-vine were made on another processor (fingerprint "
+    assert note.startswith("the baselines of tempo-vine (livox) were made on another processor (fingerprint "
                            "0123456789ab on Another CPU (flags 00000000)); the tiny twin of the same "
                            "generator version ")
     # the same fingerprint change on this processor is another twin
