@@ -266,8 +266,19 @@ def test_broad_phase_on_sparse_clouds_finds_every_pair(monkeypatch):
             assert got == want and len(want) > 0
 
 
-@pytest.mark.parametrize("k,stride", [(3, 1), (2, 2), (3, 2)])
-def test_cpu_scatter_gives_index_adds_sums_bit_for_bit(k, stride):
+def plain_sum(x: torch.Tensor, weight: torch.Tensor, kmap) -> torch.Tensor:
+    """The convolution as the plain sum: the identity product, then each offset's products added
+    onto their rows one offset after the other."""
+    want = x.new_zeros((kmap.n_out, weight.shape[2]))
+    if kmap.identity is not None:
+        want = x.mm(weight[kmap.identity])
+    for off, s, e in kmap.segments:
+        want.index_add_(0, kmap.out_index[s:e], x.index_select(0, kmap.in_index[s:e]).mm(weight[off]))
+    return want
+
+
+@pytest.mark.parametrize("k,stride", [(3, 1), (2, 2), (3, 2), (5, 1)])
+def test_convolution_gives_the_offset_by_offset_sums_bit_for_bit(k, stride):
     from vinebench.nn.functional import sparse_conv
 
     coords = random_voxels(2, 0.4, seed=5 + k)
@@ -275,10 +286,32 @@ def test_cpu_scatter_gives_index_adds_sums_bit_for_bit(k, stride):
     kmap = x.manager.kernel_map(1, stride, k)
     assert kmap.pairs > kmap.n_out
     weight = torch.randn(kmap.kernel_volume, 16, 24)
-    want = x.features.new_zeros((kmap.n_out, 24))
-    if kmap.identity is not None:
-        want = x.features.mm(weight[kmap.identity])
-    for off, s, e in kmap.segments:  # the plain sum: pairs in offset order, one at a time
-        want.index_add_(0, kmap.out_index[s:e],
-                        x.features.index_select(0, kmap.in_index[s:e]).mm(weight[off]))
-    assert torch.equal(sparse_conv(x.features, weight, kmap), want)
+    assert torch.equal(sparse_conv(x.features, weight, kmap), plain_sum(x.features, weight, kmap))
+    # the transposed convolution and the gradient of the input sum along the swapped pairs
+    back = kmap.transposed()
+    grad = torch.randn(kmap.n_out, 24)
+    assert torch.equal(sparse_conv(grad, weight.transpose(1, 2).contiguous(), back),
+                       plain_sum(grad, weight.transpose(1, 2), back))
+    xin = x.features.clone().requires_grad_(True)
+    SparseConvolutionFunction.apply(xin, weight, kmap).backward(grad)
+    assert torch.equal(xin.grad, plain_sum(grad, weight.transpose(1, 2), back))
+
+
+def test_row_sums_add_each_rows_products_in_pair_order():
+    from vinebench.nn.coords import RowSums
+
+    rows = torch.tensor([2, 0, 2, 3, 2, 0])  # row 1 has no pair
+    plan = RowSums.of(rows, 4)
+    assert plan.order.tolist() == [2, 0, 3, 1] and plan.sizes == [3, 2, 1]
+    assert plan.position[plan.order].tolist() == [0, 1, 2, 3]
+    # rank 0: pairs 0 (row 2), 1 (row 0), 3 (row 3); rank 1: 2 (row 2), 5 (row 0); rank 2: 4
+    assert plan.pairs.tolist() == [0, 1, 3, 2, 5, 4]
+    # products whose sums depend on the order: 1 + 1e8 - 1e8 is 0 in float32, 1e8 - 1e8 + 1 is 1
+    products = torch.tensor([[1.0], [5.0], [1e8], [7.0], [-1e8], [6.0]])
+    out = plan.add(torch.tensor([[0.5], [9.0], [0.0], [-1.0]]), products)
+    assert out[:, 0].tolist() == [11.5, 9.0, 0.0, 6.0]
+    assert plan.add(torch.zeros(4, 1), torch.tensor([[1e8], [0.0], [-1e8], [0.0], [1.0], [0.0]]))[
+        2, 0].item() == 1.0
+    empty = RowSums.of(torch.empty(0, dtype=torch.int64), 3)
+    assert empty.sizes == [] and torch.equal(empty.add(torch.ones(3, 2), torch.empty(0, 2)),
+                                              torch.ones(3, 2))

@@ -1,17 +1,15 @@
 """Sparse convolution and pooling as plain PyTorch operations (CPU and CUDA alike).
 
-A convolution is a sum over kernel offsets of gather -> matrix product -> scatter-add along the pairs
-of its kernel map. The centre offset of a convolution that keeps its coordinates connects each voxel
-to itself and is applied as one dense product without gather or scatter. A 2x2x2 stride-2 (tiling)
-map gathers its inputs once, computes one product per offset into one buffer and scatters once; its
-transpose writes each output row exactly once (index_copy_, no accumulation).
+A convolution is a sum over kernel offsets of gather -> matrix product -> add onto the output rows,
+along the pairs of its kernel map. The products of all offsets go into one buffer, one product per
+offset, and are added onto their rows by the map's RowSums plan (vinebench.nn.coords): one
+contiguous addition per rank of a pair among its row's pairs, no scatter-add. The centre offset of
+a convolution that keeps its coordinates connects each voxel to itself and is one dense product
+without gather, the first term of every row's sum. The transpose of a 2x2x2 stride-2 (tiling) map
+writes each output row exactly once (index_copy_, no addition).
 
-Sums over offsets are accumulated in a fixed order, so results are deterministic on CPU; on CUDA,
-index_add_ accumulates with atomics and the last bits may differ between runs.
-
-On CPU a scatter-add of one offset's products (distinct rows: an offset links an output voxel to
-at most one input) is `index_put_(accumulate=True)`, which gives the values index_add_ gives
-without dispatching one addition per row; with repeated rows its threads would add in any order.
+Every row's sum is accumulated in offset order, the order of adding one offset's products after the
+other, so results are deterministic, on CUDA as on CPU, and the same bits as that order gives.
 """
 
 from __future__ import annotations
@@ -21,50 +19,27 @@ import torch
 from vinebench.nn.coords import KernelMap
 
 
-def _add_distinct(out: torch.Tensor, index: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-    """out[index[i]] += rows[i] in place for distinct `index` values; returns `out`."""
-    if out.device.type == "cpu":
-        return out.index_put_((index,), rows, accumulate=True)
-    return out.index_add_(0, index, rows)
-
-
-def _segment_products(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
-    """x[in_index] @ W[k] for every pair, in pair order: one gather, one product per offset."""
-    xg = x.index_select(0, kmap.in_index)
-    y = x.new_empty((xg.shape[0], weight.shape[2]))
+def _products(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
+    """x[in_index] @ W[k] for every pair, in pair order: one product per offset."""
+    y = x.new_empty((kmap.in_index.numel(), weight.shape[2]))
     for k, s, e in kmap.segments:
-        torch.mm(xg[s:e], weight[k], out=y[s:e])
+        torch.mm(x.index_select(0, kmap.in_index[s:e]), weight[k], out=y[s:e])
     return y
 
 
 def _forward(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
-    if kmap.tiling:
-        y = _segment_products(x, weight, kmap)
-        if kmap.transposed_:  # every output row receives exactly one product
-            return y.new_empty((kmap.n_out, y.shape[1])).index_copy_(0, kmap.out_index, y)
-        out = y.new_zeros((kmap.n_out, y.shape[1]))
-        for _, s, e in kmap.segments:
-            _add_distinct(out, kmap.out_index[s:e], y[s:e])
-        return out
-    return _gather_mm_scatter(x, weight, kmap, kmap.in_index, kmap.out_index, kmap.n_out)
-
-
-def _gather_mm_scatter(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap,
-                       gather: torch.Tensor, scatter: torch.Tensor, rows: int) -> torch.Tensor:
-    """Sum over the map's offsets k of x[gather] @ W[k] added onto rows scatter, in offset order;
-    the identity offset is one dense product."""
+    y = _products(x, weight, kmap)
+    if kmap.tiling and kmap.transposed_:  # every output row receives exactly one product
+        return y.new_empty((kmap.n_out, y.shape[1])).index_copy_(0, kmap.out_index, y)
     if kmap.identity is not None:
         out = x.mm(weight[kmap.identity])
     else:
-        out = x.new_zeros((rows, weight.shape[2]))
-    for k, s, e in kmap.segments:
-        _add_distinct(out, scatter[s:e], x.index_select(0, gather[s:e]).mm(weight[k]))
-    return out
+        out = y.new_zeros((kmap.n_out, y.shape[1]))
+    return kmap.row_sums().add(out, y)
 
 
 def _backward_input(grad: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
-    return _gather_mm_scatter(grad, weight.transpose(1, 2), kmap, kmap.out_index, kmap.in_index,
-                              kmap.n_in)
+    return _forward(grad, weight.transpose(1, 2), kmap.transposed())
 
 
 def _backward_weight(x: torch.Tensor, grad: torch.Tensor, weight: torch.Tensor,
