@@ -13,6 +13,7 @@ descriptor, which the ranking treats as cosine 0 with everything.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -48,21 +49,25 @@ class FPFH:
         points = np.asarray(pcd.voxel_down_sample(float(c["voxel"])).points)
         return points if len(points) >= int(c["min_points"]) else None
 
-    def describe_points(self, points: np.ndarray | None) -> np.ndarray:
-        """The descriptor of a `network_input`."""
+    def features(self, points: np.ndarray) -> np.ndarray:
+        """The (33, M) FPFH features of a `network_input` that is not None: Open3D's normals,
+        oriented toward +z, and its FPFH."""
         o3d = import_whole("open3d")
         c = self.config
-        out = np.zeros(DIM, dtype=np.float32)
-        if points is None:
-            return out
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(
             radius=float(c["normal_radius"]), max_nn=int(c["normal_max_nn"])))
         pcd.orient_normals_to_align_with_direction(np.array([0.0, 0.0, 1.0]))
         search = o3d.geometry.KDTreeSearchParamHybrid(radius=float(c["feature_radius"]),
                                                       max_nn=int(c["feature_max_nn"]))
-        features = o3d.pipelines.registration.compute_fpfh_feature(pcd, search)
-        mean = np.asarray(features.data).mean(axis=1)
+        return np.asarray(o3d.pipelines.registration.compute_fpfh_feature(pcd, search).data)
+
+    def describe_points(self, points: np.ndarray | None) -> np.ndarray:
+        """The descriptor of a `network_input`."""
+        out = np.zeros(DIM, dtype=np.float32)
+        if points is None:
+            return out
+        mean = self.features(points).mean(axis=1)
         norm = np.linalg.norm(mean)
         if norm > 0:
             out[:] = mean / norm
@@ -72,13 +77,22 @@ class FPFH:
         return self.describe_points(self.network_input(cloud))
 
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
-        return self._each(self.describe, clouds, progress)
+        with self._threads():
+            return embed_each(self.describe, clouds, DIM, progress)
 
     def embed_inputs(self, inputs: Sequence[np.ndarray | None],
                      progress: Progress | None = None) -> np.ndarray:
-        return self._each(self.describe_points, inputs, progress)
+        with self._threads():
+            return embed_each(self.describe_points, inputs, DIM, progress)
 
-    def _each(self, describe, items, progress: Progress | None) -> np.ndarray:
+    def library_part(self, inputs: Sequence[np.ndarray | None]) -> list[np.ndarray]:
+        """The Open3D calls of `embed_inputs` alone (`features` of each input that has points):
+        what `vinebench bench embed` counts as the time FPFH cannot avoid."""
+        with self._threads():
+            return [self.features(p) for p in inputs if p is not None]
+
+    @contextmanager
+    def _threads(self):
         o3d = import_whole("open3d")
         # Open3D's thread limit (TBB; OMP_NUM_THREADS is ignored) is process-wide: set it for this call.
         set_threads = getattr(o3d.utility, "set_max_threads", None)
@@ -87,7 +101,7 @@ class FPFH:
         if set_threads is not None:
             set_threads(int(self.config["threads"]))
         try:
-            return embed_each(describe, items, DIM, progress)
+            yield
         finally:
             if set_threads is not None:
                 set_threads(previous)

@@ -84,6 +84,38 @@ def test_tiny_twin_rankings_are_the_plain_layers_rankings(tiny_twins_cache, monk
                                       rank(plain, plain, "euclidean", 10))
 
 
+def _offset_by_offset(x, weight, kmap):
+    """A sparse convolution as the plain sum: each offset's products added onto their rows one
+    offset after the other (index_add_), a transposed tiling map's rows copied."""
+    y = torch.zeros((kmap.n_out, weight.shape[2]))
+    if kmap.identity is not None:
+        y = x.mm(weight[kmap.identity])
+    for k, s, e in kmap.segments:
+        y.index_add_(0, kmap.out_index[s:e], x.index_select(0, kmap.in_index[s:e]).mm(weight[k]))
+    return y
+
+
+def test_sparse_networks_give_the_offset_by_offset_descriptors_bit_for_bit(tiny_twins_cache,
+                                                                          monkeypatch):
+    from vinebench.bench.embed import pick_rows, read_scans
+    from vinebench.nn import functional
+    from vinebench.synth import default_store
+
+    monkeypatch.setenv("VINEBENCH_CACHE", str(tiny_twins_cache))
+    store = default_store("tempo-vine", "tiny", 0)
+    clouds = read_scans(store, pick_rows(store.table, "livox", 6, "the tiny twin"))
+    for name in ("minkunext_vine", "minkunext", "minkloc3dv2"):
+        m = build_for_benchmark(name, device="cpu", batch_size=3)
+        fast = m.embed(clouds)
+        calls = []
+        with monkeypatch.context() as patch:
+            patch.setattr(functional, "_forward",
+                          lambda *a: calls.append(1) or _offset_by_offset(*a))
+            plain = m.embed(clouds)
+        assert np.array_equal(fast, plain) and len(calls) > 10, name
+        assert np.abs(fast).max() > 0 and len(np.unique(fast[:, 0])) == len(clouds)
+
+
 def test_fpfh_input_step_then_descriptor_is_its_embedding(zone_store):
     from vinebench.bench.embed import pick_rows, read_scans
     from vinebench.data.store import DatasetStore
@@ -95,6 +127,37 @@ def test_fpfh_input_step_then_descriptor_is_its_embedding(zone_store):
     inputs = [m.network_input(c) for c in clouds]
     np.testing.assert_array_equal(m.embed_inputs(inputs), m.embed(clouds))
     assert m.network_input(clouds[0][:5]) is None
+    # its library part is the Open3D features whose normalised means are the descriptors
+    features = m.library_part(inputs + [None])
+    assert len(features) == 4 and features[0].shape == (33, len(inputs[0]))
+    means = np.stack([f.mean(axis=1) for f in features])
+    norms = np.linalg.norm(means, axis=1, keepdims=True)
+    assert (norms > 0).any()
+    np.testing.assert_allclose(m.embed_inputs(inputs),
+                               np.where(norms > 0, means / np.where(norms > 0, norms, 1), 0),
+                               rtol=1e-6)
+
+
+def test_bench_embed_records_a_networks_products_with_their_shapes_and_layouts():
+    from vinebench.bench.embed import products_seconds, recorded_products
+
+    class Net:
+        net = None
+
+        def embed_inputs(self, inputs):
+            x = torch.stack(inputs)                              # (2, 5, 3)
+            w = torch.ones(4, 3)
+            with torch.inference_mode():
+                y = torch.nn.functional.linear(x, w)              # (2, 5, 4), one linear
+                z = torch.mm(y.reshape(10, 4), w.T.contiguous().T)  # a strided operand
+                return (z.relu() + 1).sum()
+
+    calls = recorded_products(Net(), [torch.rand(5, 3), torch.rand(5, 3)])
+    assert [c[0].overloadpacket.__name__ for c in calls] == ["linear", "mm"]
+    (_, x_shape, x_stride, *_), (_, w_shape, *_) = calls[0][1]
+    assert x_shape == (2, 5, 3) and x_stride == (15, 3, 1) and w_shape == (4, 3)
+    assert calls[1][1][1][1:3] == ((4, 3), (1, 4))  # the transposed (3, 4) weight's layout
+    assert products_seconds(calls) > 0 and products_seconds([]) == 0
 
 
 def test_bench_evaluation_times_the_whole_evaluation_against_the_searches(tmp_path, zone_store):

@@ -77,6 +77,11 @@ def test_embed_benchmark_splits_a_stores_scans_into_read_preprocess_network(tmp_
     assert 0 < learned["bound_s"] and learned["scans_per_s"] > 0
     # a method without an input step: all of embed() is its descriptor, no compute bound
     assert handcrafted["split"]["preprocess"] == 0 and handcrafted["bound_s"] is None
+    # the network's products replayed alone, on top of the reading
+    assert learned["unavoidable_s"] > learned["split"]["read"]
+    assert learned["unavoidable_share"] == pytest.approx(
+        learned["unavoidable_s"] * learned["scans_per_s"] / learned["scans"])
+    assert handcrafted["unavoidable_s"] is None and handcrafted["unavoidable_share"] is None
 
 
 def test_engine_rows_compare_each_convolution_with_its_matmuls():

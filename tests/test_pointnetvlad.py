@@ -221,6 +221,7 @@ def test_bench_embed_times_the_untrained_networks(tmp_path, zone_store):
     (row,) = json.loads(out.read_text())["rows"]
     assert row["method"] == "pointnetvlad" and row["scans"] == 2
     assert 0 < row["split"]["preprocess"] < row["split"]["network"] and row["bound_s"] > 0
+    assert row["unavoidable_s"] > row["split"]["read"] and row["unavoidable_share"] > 0
     m = build_for_benchmark("lpdnet", device="cpu", points=256, no_such_setting=1)
     assert m.weights_hash is None and m.embed(clouds(1)).shape == (1, 256)
     (lat,) = latency_measure(["pointnetvlad"], [2000], device="cpu", warmup=0, repeats=1)

@@ -12,8 +12,13 @@ A method without that split (`Staged`) counts all of embed() as network. `scans_
 scans over read plus embed(). `bound_s` is the compute bound of the network part: the
 floating-point operations of its matrix products and convolutions (counted by torch's
 FlopCounterMode on the same inputs) at the speed a 2,048 x 2,048 float32 matmul reaches in the
-same run; None for a method without a torch network. Learned methods run on their seeded initial
-weights (speed does not depend on them).
+same run; None for a method without a torch network. `unavoidable_s` is the part of the time the
+method cannot avoid, each piece timed alone in the same run: the reading, and for a torch network
+its matrix products and convolutions replayed one by one on fresh tensors of the shapes and
+layouts the network gave them, or for a method with library calls (`library_part`, FPFH's Open3D
+calls) those calls on its inputs; `unavoidable_share` is its share of the read plus embed() time
+(None for a method with neither). Learned methods run on their seeded initial weights (speed does
+not depend on them).
 """
 
 from __future__ import annotations
@@ -98,6 +103,68 @@ def network_flops(method, inputs: list) -> float | None:
     return float(counter.get_total_flops())
 
 
+# The products as the dispatcher hands them over: in inference mode, before linear and matmul
+# decompose into mm, addmm and bmm.
+PRODUCTS = ("mm", "addmm", "bmm", "baddbmm", "matmul", "linear", "convolution", "conv1d", "conv2d",
+            "conv3d")
+
+
+def recorded_products(method, inputs: list) -> list:
+    """(op, args, kwargs) of every matrix product and convolution of the method's network on
+    `inputs`, each tensor argument kept as (shape, stride, dtype)."""
+    import torch
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    def meta(a):
+        if isinstance(a, torch.Tensor):
+            return ("tensor", tuple(a.shape), tuple(a.stride()), a.dtype, a.device)
+        return a
+
+    class Recorder(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.calls = []
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            kwargs = kwargs or {}
+            if func.overloadpacket.__name__ in PRODUCTS:
+                self.calls.append((func, [meta(a) for a in args],
+                                   {k: meta(v) for k, v in kwargs.items()}))
+            return func(*args, **kwargs)
+
+    with Recorder() as recorder:
+        method.embed_inputs(inputs)
+    return recorder.calls
+
+
+def products_seconds(calls: list) -> float:
+    """The time of the recorded products, each run alone on fresh random tensors of its shapes."""
+    import torch
+
+    def fresh(a):
+        if isinstance(a, tuple) and a and a[0] == "tensor":
+            _, shape, stride, dtype, device = a
+            return torch.empty_strided(shape, stride, dtype=dtype, device=device).uniform_(-1, 1)
+        return a
+
+    total = 0.0
+    with torch.inference_mode():
+        for func, args, kwargs in calls:
+            a, k = [fresh(x) for x in args], {n: fresh(v) for n, v in kwargs.items()}
+            total += _seconds(lambda: func(*a, **k))
+    return total
+
+
+def unavoidable_seconds(method, inputs: list) -> float | None:
+    """The method's unavoidable compute on `inputs` timed alone (see the module docstring), or
+    None when it has neither a torch network nor library calls."""
+    if hasattr(method, "library_part"):
+        return _seconds(lambda: method.library_part(inputs))
+    if hasattr(method, "net"):
+        return products_seconds(recorded_products(method, inputs))
+    return None
+
+
 def _seconds(fn) -> float:
     t0 = time.perf_counter()
     fn()
@@ -113,7 +180,7 @@ def measure(method, store, rows: np.ndarray, flops_per_s: float) -> dict:
     clouds = read_scans(store, rows)
     read_s = time.perf_counter() - t0
     embed_s = _seconds(lambda: method.embed(clouds))
-    bound_s = None
+    bound_s = floor_s = None
     if isinstance(method, Staged):
         t0 = time.perf_counter()
         inputs = [method.network_input(c) for c in clouds]
@@ -121,15 +188,19 @@ def measure(method, store, rows: np.ndarray, flops_per_s: float) -> dict:
         network_s = _seconds(lambda: method.embed_inputs(inputs))
         flops = network_flops(method, inputs)
         bound_s = None if flops is None else flops / flops_per_s
+        floor_s = unavoidable_seconds(method, inputs)
     else:
         preprocess_s, network_s = 0.0, embed_s
     n = len(rows)
+    total_s = read_s + embed_s
     split = {"read": read_s, "preprocess": preprocess_s, "network": network_s,
              "other": max(0.0, embed_s - preprocess_s - network_s)}
     return {"scans": n, "points_per_scan": float(np.mean([len(c) for c in clouds])),
-            "scans_per_s": n / (read_s + embed_s), "ms_per_scan": 1000 * (read_s + embed_s) / n,
+            "scans_per_s": n / total_s, "ms_per_scan": 1000 * total_s / n,
             "split": split, "bound_s": bound_s,
-            "network_over_bound": None if not bound_s else network_s / bound_s}
+            "network_over_bound": None if not bound_s else network_s / bound_s,
+            "unavoidable_s": None if floor_s is None else read_s + floor_s,
+            "unavoidable_share": None if floor_s is None else (read_s + floor_s) / total_s}
 
 
 def main(args) -> int:
