@@ -132,14 +132,21 @@ def conv_norm(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor,
     return y.relu_() if relu else y
 
 
-def max_over_points(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor) -> torch.Tensor:
-    """relu(norm(pointwise(conv, x))) of (B, N, C_in) features, max-pooled over the N points."""
+def max_over_points(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor,
+                    dim: int = 1) -> torch.Tensor:
+    """relu(norm(pointwise(conv, x))) of channels-last features, max-pooled over axis `dim` (the
+    N points of (B, N, C_in), or the k neighbours of (B, N, k, C_in) with dim=2).
+
+    At inference the bias is added after the pool: rounding x + b is monotone in x, so the
+    maximum of the sums is the sum at the maximum, bit for bit, and the products' output is
+    written once, without the bias broadcast into it first.
+    """
     if torch.is_grad_enabled() or (norm is not None and norm.training):
-        return conv_norm(conv, norm, x, relu=True).amax(dim=1)
+        return conv_norm(conv, norm, x, relu=True).amax(dim=dim)
     weight, bias = conv.weight.flatten(1), conv.bias
     if norm is not None:
         weight, bias = folded(weight, bias, norm)
-    pooled = F.linear(x, weight).amax(dim=1)
+    pooled = F.linear(x, weight).amax(dim=dim)
     if bias is not None:
         pooled += bias
     return pooled.relu_()
@@ -251,10 +258,29 @@ def _kd_tree_knn(points: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def gather_neighbours(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """(B, N, C) features at (B, N, k) neighbour indices -> (B, N, k, C)."""
+    """(B, N, C) features at (B, N, k) neighbour indices -> (B, N, k, C), whole rows at a time."""
     b, n, c = x.shape
-    flat = index.reshape(b, -1, 1).expand(b, -1, c)
-    return torch.gather(x, 1, flat).view(b, n, index.shape[2], c)
+    rows = flat_rows(index).reshape(-1)
+    return x.reshape(b * n, c).index_select(0, rows).view(b, n, index.shape[2], c)
+
+
+def flat_rows(index: torch.Tensor) -> torch.Tensor:
+    """(B, N, k) neighbour indices within each cloud -> (B * N, k) rows of the clouds' points
+    laid end to end."""
+    b, n, k = index.shape
+    return (index + torch.arange(0, b * n, n, device=index.device).view(b, 1, 1)).view(b * n, k)
+
+
+def edge_terms(x: torch.Tensor, conv: nn.Conv2d,
+               norm: nn.Module | None) -> tuple[torch.Tensor, torch.Tensor, bool]:
+    """The two per-point terms of an edge convolution (see edge_conv) and whether `norm` is
+    folded into them."""
+    c = x.shape[2]
+    w, bias = conv.weight.flatten(1), conv.bias
+    fold = _folding(norm)
+    if fold:
+        w, bias = folded(w, bias, norm)
+    return F.linear(x, w[:, :c] - w[:, c:], bias), F.linear(x, w[:, c:]), fold
 
 
 def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d,
@@ -265,16 +291,32 @@ def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d,
     With W = [W_c, W_d], an edge gives (W_c - W_d) f_i + W_d f_j + b: both terms are computed per
     point and the second gathered, which spares the convolution over N x k edges.
     """
-    c = x.shape[2]
-    w, bias = conv.weight.flatten(1), conv.bias
-    fold = _folding(norm)
-    if fold:
-        w, bias = folded(w, bias, norm)
-    own = F.linear(x, w[:, :c] - w[:, c:], bias)
-    y = gather_neighbours(F.linear(x, w[:, c:]), near).add_(own.unsqueeze(2))
+    own, other, fold = edge_terms(x, conv, norm)
+    y = gather_neighbours(other, near).add_(own.unsqueeze(2))
     if fold:
         return y.relu_()
     return y if norm is None else F.relu(channel_norm(norm, y))
+
+
+NEIGHBOUR_CHUNK = 512  # points whose edges are made and pooled at once at inference
+
+
+def pooled_edges(edges, near: torch.Tensor, conv: nn.Conv2d, norm: nn.Module) -> torch.Tensor:
+    """max_over_points(conv, norm, e, dim=2) of the (B, N, k, C) edge features e, at inference,
+    made and pooled NEIGHBOUR_CHUNK points at a time, never all at once: (B, N, C').
+
+    `edges(points, rows)` gives the (r, k, C) edges of the points `points` (a slice of the B * N
+    points laid end to end) from their (r, k) neighbours' rows there (`flat_rows`). The same
+    values as the whole tensor gives: each edge's product and each maximum are computed alike.
+    """
+    b, n, _ = near.shape
+    rows = flat_rows(near)
+    weight, bias = folded(conv.weight.flatten(1), conv.bias, norm)
+    out = torch.empty((b * n, weight.shape[0]), dtype=weight.dtype, device=weight.device)
+    for start in range(0, b * n, NEIGHBOUR_CHUNK):
+        part = slice(start, start + NEIGHBOUR_CHUNK)
+        torch.amax(F.linear(edges(part, rows[part]), weight), dim=1, out=out[part])
+    return out.add_(bias).relu_().view(b, n, -1)
 
 
 class LPDFeatures(nn.Module):
@@ -307,17 +349,27 @@ class LPDFeatures(nn.Module):
         x = conv_norm(self.conv2, None, x, relu=True)                            # (B, N, 64)
         # feature-space graph: neighbours in the transformed space, edges of the untransformed
         near = knn(x @ self.feature_trans(x), self.k)
-        x = edge_conv(x, near, self.dg_conv1, self.dg_bn1)                        # (B, N, k, 64)
-        x = F.relu(conv_norm(self.dg_conv2, self.dg_bn2, x).amax(dim=2))
+        pooled = all(_folding(bn) for bn in (self.dg_bn1, self.dg_bn2, self.sn_bn1, self.sn_bn2))
+        if pooled:  # inference: edges made and pooled a chunk of points at a time
+            own, other, _ = (t.reshape(-1, t.shape[-1]) if torch.is_tensor(t) else t
+                             for t in edge_terms(x, self.dg_conv1, self.dg_bn1))
+            x = pooled_edges(lambda part, rows: other.index_select(0, rows.reshape(-1)).view(
+                *rows.shape, -1).add_(own[part].unsqueeze(1)).relu_(), near, self.dg_conv2,
+                self.dg_bn2)
+        else:
+            x = edge_conv(x, near, self.dg_conv1, self.dg_bn1)                    # (B, N, k, 64)
+            x = max_over_points(self.dg_conv2, self.dg_bn2, x, dim=2)
         # cartesian graph: neighbours in xyz (before the input transform), their features; the
         # first 1x1 convolution, its norm and ReLU commute with the gather at inference.
         near = knn(xyz, self.k)
-        if _folding(self.sn_bn1):
-            x = gather_neighbours(conv_norm(self.sn_conv1, self.sn_bn1, x, relu=True), near)
+        if pooled:
+            h = conv_norm(self.sn_conv1, self.sn_bn1, x, relu=True).reshape(-1, x.shape[2])
+            x = pooled_edges(lambda part, rows: h.index_select(0, rows.reshape(-1)).view(
+                *rows.shape, -1), near, self.sn_conv2, self.sn_bn2)
         else:
             x = gather_neighbours(pointwise(self.sn_conv1, x), near)
             x = F.relu(channel_norm(self.sn_bn1, x))
-        x = F.relu(conv_norm(self.sn_conv2, self.sn_bn2, x).amax(dim=2))
+            x = max_over_points(self.sn_conv2, self.sn_bn2, x, dim=2)
         x = conv_norm(self.conv3, None, x, relu=True)
         x = conv_norm(self.conv4, None, x, relu=True)
         x = conv_norm(self.conv5, None, x, relu=True)

@@ -65,6 +65,25 @@ def test_inference_folds_the_norms_into_the_products_without_changing_descriptor
     assert not torch.equal(plain, m.net.train()(x).detach())  # the norms do act here
 
 
+def test_edges_pooled_a_chunk_of_points_at_a_time_are_the_whole_tensors_bit_for_bit(monkeypatch):
+    from vinebench.methods import pointnet_nets as pn
+
+    gen = torch.Generator().manual_seed(4)
+    x = torch.randn(2, 300, 8, generator=gen)
+    near = torch.randint(0, 300, (2, 300, 5), generator=gen)
+    conv, norm = torch.nn.Conv2d(8, 16, (1, 1)), torch.nn.BatchNorm2d(16).eval()
+    _perturbed_norms(norm)
+    monkeypatch.setattr(pn, "NEIGHBOUR_CHUNK", 128)  # 600 points: four whole chunks and a part
+    h = x.reshape(-1, 8)
+    with torch.inference_mode():
+        whole = pn.max_over_points(conv, norm, pn.gather_neighbours(x, near), dim=2)
+        pooled = pn.pooled_edges(lambda part, rows: h.index_select(0, rows.reshape(-1)).view(
+            *rows.shape, -1), near, conv, norm)
+    assert pooled.shape == (2, 300, 16) and torch.equal(pooled, whole)
+    # the gather takes each cloud's own points
+    assert torch.equal(pn.gather_neighbours(x, near)[1, 7, 2], x[1, near[1, 7, 2]])
+
+
 def test_tiny_twin_rankings_are_the_plain_layers_rankings(tiny_twins_cache, monkeypatch):
     from vinebench.bench.embed import pick_rows, read_scans
     from vinebench.synth import default_store
