@@ -298,7 +298,7 @@ def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d,
     return y if norm is None else F.relu(channel_norm(norm, y))
 
 
-NEIGHBOUR_CHUNK = 512  # points whose edges are made and pooled at once at inference
+NEIGHBOUR_CHUNK = 4096  # points whose edges are made and pooled at once at inference (one cloud)
 
 
 def pooled_edges(edges, near: torch.Tensor, conv: nn.Conv2d, norm: nn.Module) -> torch.Tensor:
