@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 import torch
@@ -70,7 +71,9 @@ def test_embed_benchmark_splits_a_stores_scans_into_read_preprocess_network(tmp_
     out = tmp_path / "embed.json"
     assert main(["bench", "embed", "--method", "minkloc3dv2,random", "--data", str(zone_store),
                  "--scans", "3", "--output", str(out)]) == 0
-    learned, handcrafted = json.loads(out.read_text())["rows"]
+    doc = json.loads(out.read_text())
+    assert doc["omp_wait_policy"] == os.environ["OMP_WAIT_POLICY"]  # PASSIVE unless set
+    learned, handcrafted = doc["rows"]
     assert learned["scans"] == 3 and learned["points_per_scan"] == 200
     assert set(learned["split"]) == {"read", "preprocess", "network", "other"}
     assert learned["split"]["preprocess"] > 0 and learned["split"]["network"] > 0

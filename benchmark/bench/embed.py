@@ -18,11 +18,13 @@ its matrix products and convolutions replayed one by one on fresh tensors of the
 layouts the network gave them, or for a method with library calls (`library_part`, FPFH's Open3D
 calls) those calls on its inputs; `unavoidable_share` is its share of the read plus embed() time
 (None for a method with neither). Learned methods run on their seeded initial weights (speed does
-not depend on them).
+not depend on them). OMP_WAIT_POLICY is PASSIVE unless set, as `vinebench run` embeds: OpenMP
+threads that spin while they wait make embedding several times slower on a busy machine.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 
@@ -204,6 +206,8 @@ def measure(method, store, rows: np.ndarray, flops_per_s: float) -> dict:
 
 
 def main(args) -> int:
+    # the embedding as `vinebench run` does it, OpenMP threads waiting without spinning
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see vinebench.commands.train
     from vinebench.methods.base import device_of
     from vinebench.methods.learned import build_for_benchmark
     from vinebench.runner import open_data
@@ -222,5 +226,6 @@ def main(args) -> int:
     flat = [{**{k: v for k, v in r.items() if k != "split"},
              **{f"{k}_s": v for k, v in r["split"].items()}} for r in out]
     report(args, "embed", out, {"store": str(store.root), "sensor": args.sensor,
-                                "matmul_gflop_per_s": flops_per_s / 1e9}, table=flat)
+                                "matmul_gflop_per_s": flops_per_s / 1e9,
+                                "omp_wait_policy": os.environ["OMP_WAIT_POLICY"]}, table=flat)
     return 0
