@@ -235,16 +235,21 @@ def knn(points: torch.Tensor, k: int) -> torch.Tensor:
 
     Points in 3-D on the CPU go to a KD-tree (scipy), which ranks exact float64 distances and is
     several times faster there than ranking N^2 scores. Otherwise each row is ranked by
-    |b|^2 - 2 a.b, the squared distance less the row's constant |a|^2, one cloud at a time to bound
-    memory at N^2 floats. Which of several equidistant points is taken can differ between the two.
+    |b|^2 - 2 a.b, the squared distance less the row's constant |a|^2, KNN_ROWS rows of one cloud
+    at a time (each row's scores and ranking are its own: a block of rows stays in cache and bounds
+    memory). Which of several equidistant points is taken can differ between the two.
     """
     if points.device.type == "cpu" and points.shape[2] <= 3:
         return _kd_tree_knn(points, k)
     out = []
     for p in points:
-        score = torch.addmm((p * p).sum(dim=1)[None, :], p, p.T, alpha=-2)
-        out.append(score.topk(k, dim=1, largest=False).indices)
+        squares = (p * p).sum(dim=1)[None, :]
+        out.append(torch.cat([torch.addmm(squares, p[s:s + KNN_ROWS], p.T, alpha=-2).topk(
+            k, dim=1, largest=False).indices for s in range(0, len(p), KNN_ROWS)]))
     return torch.stack(out)
+
+
+KNN_ROWS = 512  # rows of a cloud ranked at once by `knn`
 
 
 def _kd_tree_knn(points: torch.Tensor, k: int) -> torch.Tensor:

@@ -84,6 +84,19 @@ def test_edges_pooled_a_chunk_of_points_at_a_time_are_the_whole_tensors_bit_for_
     assert torch.equal(pn.gather_neighbours(x, near)[1, 7, 2], x[1, near[1, 7, 2]])
 
 
+def test_feature_space_neighbours_ranked_a_block_of_rows_at_a_time_are_the_whole_matrixs(
+        monkeypatch):
+    from vinebench.methods import pointnet_nets as pn
+
+    gen = torch.Generator().manual_seed(2)
+    points = torch.randn(2, 50, 16, generator=gen)
+    want = torch.stack([torch.addmm((p * p).sum(dim=1)[None, :], p, p.T, alpha=-2).topk(
+        6, dim=1, largest=False).indices for p in points])
+    monkeypatch.setattr(pn, "KNN_ROWS", 7)  # 50 rows: seven whole blocks and a part
+    got = pn.knn(points, 6)
+    assert torch.equal(got, want) and torch.equal(got[:, :, 0], torch.arange(50).expand(2, 50))
+
+
 def test_tiny_twin_rankings_are_the_plain_layers_rankings(tiny_twins_cache, monkeypatch):
     from vinebench.bench.embed import pick_rows, read_scans
     from vinebench.synth import default_store
