@@ -76,7 +76,7 @@ def ranker(method: Method) -> Ranker:
 def query_context(store: DatasetStore, table):
     """What the vineyard-aware scores read of the protocol's scans: positions, the trajectory's
     row labels (vinebench.data.rows), campaigns and months."""
-    from vinebench.data.rows import store_labels
+    from vinebench.data.rows_cache import store_labels
     from vinebench.eval.outcomes import QueryContext
 
     labels = store_labels(store).for_table(table)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import make_store
-from vinebench.data.rows import HEADLAND, IN_ROW, UNKNOWN, label_table, store_labels
+from vinebench.data.rows import HEADLAND, IN_ROW, UNKNOWN, label_table
+from vinebench.data.rows_cache import store_labels
 from vinebench.data.store import DatasetStore
 from vinebench.eval.evaluate import Descriptors, evaluate
 from vinebench.eval.loopclosure import Candidates, at_threshold, scores, transfer

@@ -217,7 +217,7 @@ def _stores_of(args: argparse.Namespace, command: str) -> list:
 
 
 def run_rows(args: argparse.Namespace) -> int:
-    from vinebench.data.rows import store_labels
+    from vinebench.data.rows_cache import store_labels
     from vinebench.data.rows_report import summary, summary_text
 
     docs = []

@@ -24,21 +24,20 @@ Nothing here reads a twin's layout, so the labels exist for a real store as for 
    LATERAL_JUMP_M) and within its rows is in it.
 
 Every scan is then `in_row` (with its pass and inter-row), `headland`, or `unknown`: the scans of
-a run in which no pass is found (a few scans, a stationary run) get no made-up label. Labels are
-cached under the cache folder, keyed by the store's fingerprint and LABEL_VERSION.
+a run in which no pass is found (a few scans, a stationary run) get no made-up label. Each sensor's
+scans are labelled from that sensor's runs alone, so a scan's labels are the same whether or not
+the store also holds another sensor's scans (inter-row ids are numbered per sensor, then offset
+past the ids of the sensors before it). Labels are cached under the cache folder, keyed by the
+store's fingerprint and LABEL_VERSION (vinebench.data.rows_cache).
 """
 
 from __future__ import annotations
 
-import io
-import json
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
-from vinebench.paths import cache_dir
 from vinebench.data.store import RUN_KEY_COLUMNS as RUN_COLUMNS
 
 ROW_AXIS_TOLERANCE_DEG = 15.0
@@ -47,7 +46,7 @@ HEADING_WINDOW_M = 5.0
 MIN_PASS_M = 10.0
 ROW_GAP_M = 1.0
 ROW_END_MARGIN_M = 3.0
-LABEL_VERSION = 1   # bump when a change alters the labels (it keys their cache)
+LABEL_VERSION = 2   # bump when a change alters the labels (it keys their cache)
 PLACES = ("in_row", "headland", "unknown")
 IN_ROW, HEADLAND, UNKNOWN = 0, 1, 2
 NO_ROW = -1
@@ -63,6 +62,7 @@ class SectionAxis:
     bearing: float
     origin: tuple[float, float]
     inter_rows: list[int] = field(default_factory=list)   # the ids of its inter-rows
+    sensor: str = ""                                      # whose runs it was found from
 
 
 @dataclass(frozen=True)
@@ -191,7 +191,33 @@ def _groups(offsets: np.ndarray) -> np.ndarray:
 
 
 def label_table(table: pd.DataFrame) -> RowLabels:
-    """Row labels of every scan of `table` (a store's index table), as the module doc says."""
+    """Row labels of every scan of `table` (a store's index table), as the module doc says:
+    each sensor's scans from its own runs."""
+    sensors = sorted(set(table["sensor"].astype(str)))
+    if len(sensors) <= 1:
+        return _label_sensor(table, sensors[0] if sensors else "")
+    n = len(table)
+    out = RowLabels(table["scan_id"].astype(str).to_numpy(), np.full(n, UNKNOWN, np.int8),
+                    np.full(n, NO_ROW, np.int32), np.full(n, NO_ROW, np.int32), np.full(n, np.nan),
+                    np.full(n, np.nan), np.full(n, np.nan), [], [])
+    offset = 0
+    for sensor in sensors:
+        rows = np.flatnonzero(table["sensor"].astype(str).to_numpy() == sensor)
+        part = _label_sensor(table.iloc[rows].reset_index(drop=True), sensor)
+        ids = part.inter_row
+        out.inter_row[rows] = np.where(ids == NO_ROW, NO_ROW, ids + offset)
+        for name in ("place", "pass_index", "along", "lateral", "heading"):
+            getattr(out, name)[rows] = getattr(part, name)
+        out.axes.extend(SectionAxis(a.site, a.section, a.bearing, a.origin,
+                                    [i + offset for i in a.inter_rows], a.sensor)
+                        for a in part.axes)
+        out.unknown_runs.extend(part.unknown_runs)
+        offset += sum(len(a.inter_rows) for a in part.axes)
+    return out
+
+
+def _label_sensor(table: pd.DataFrame, sensor: str) -> RowLabels:
+    """Row labels of the scans of `table`, all of one sensor's runs."""
     n = len(table)
     xy = table[["easting", "northing"]].to_numpy(np.float64)
     times = table["timestamp"].to_numpy(np.float64)
@@ -232,7 +258,7 @@ def label_table(table: pd.DataFrame) -> RowLabels:
                 after = rows[b + 1:passes[p + 1][0] + 1] if p + 1 < len(passes) else None
                 found.append((rows[a:b + 1], before, after))
         if not found:
-            axes.append(SectionAxis(site, section, _bearing(axis), tuple(origin)))
+            axes.append(SectionAxis(site, section, _bearing(axis), tuple(origin), [], sensor))
             continue
         offsets = np.array([np.median(lateral[r]) for r, _, _ in found])
         group = _groups(offsets)
@@ -256,7 +282,8 @@ def label_table(table: pd.DataFrame) -> RowLabels:
                    & (along[loose] >= lo_hi[:, 0]) & (along[loose] <= lo_hi[:, 1]))
         place[loose[on_line]] = IN_ROW
         inter_row[loose[on_line]] = np.asarray(ids)[nearest[on_line]]
-        axes.append(SectionAxis(site, section, _bearing(axis), tuple(map(float, origin)), ids))
+        axes.append(SectionAxis(site, section, _bearing(axis), tuple(map(float, origin)), ids,
+                                sensor))
     return RowLabels(table["scan_id"].astype(str).to_numpy(), place, inter_row, pass_index,
                      along, lateral, heading, axes, unknown_runs)
 
@@ -322,55 +349,3 @@ def _row_ends(found, group: np.ndarray, xy: np.ndarray, t: np.ndarray, along: np
             sides.append(reach[h][side])
         ends[g] = (sides[0], sides[1])
     return ends
-
-
-# ------------------------------------------------------------------------------------ the cache
-
-def _cache_file(fingerprint: str):
-    return cache_dir() / "rows" / f"{fingerprint}-v{LABEL_VERSION}.npz"
-
-
-def _to_bytes(labels: RowLabels) -> bytes:
-    meta = {"axes": [vars(a) | {"origin": list(a.origin)} for a in labels.axes],
-            "unknown_runs": labels.unknown_runs}
-    buf = io.BytesIO()
-    np.savez_compressed(buf, scan_id=labels.scan_id.astype(str), place=labels.place,
-                        inter_row=labels.inter_row, pass_index=labels.pass_index,
-                        along=labels.along, lateral=labels.lateral, heading=labels.heading,
-                        meta=np.array(json.dumps(meta, allow_nan=False)))
-    return buf.getvalue()
-
-
-def _from_file(path) -> RowLabels | None:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            axes = [SectionAxis(a["site"], a["section"], a["bearing"], tuple(a["origin"]),
-                                list(a["inter_rows"])) for a in meta["axes"]]
-            return RowLabels(z["scan_id"], z["place"], z["inter_row"], z["pass_index"], z["along"],
-                             z["lateral"], z["heading"], axes, list(meta["unknown_runs"]))
-    except (OSError, KeyError, ValueError):
-        return None
-
-
-def store_labels(store, warn=None) -> RowLabels:
-    """The row labels of a DatasetStore's table, from the cache when its fingerprint's are there
-    (a damaged or unwritable cache only costs the recomputation). Runs without a pass are named in
-    one warning line (`warn`, default: stderr)."""
-    from vinebench.atomic import atomic_write_bytes
-    from vinebench.errors import FileSystemError
-
-    path = _cache_file(store.fingerprint)
-    labels = _from_file(path) if path.exists() else None
-    if labels is None or len(labels.scan_id) != len(store.table):
-        labels = label_table(store.table)
-        try:
-            atomic_write_bytes(path, _to_bytes(labels))
-        except FileSystemError:
-            pass
-    if labels.unknown_runs:
-        shown = ", ".join(labels.unknown_runs[:3]) + (" ..." if len(labels.unknown_runs) > 3 else "")
-        line = (f"vinebench: warning: {store.root}: no pass found in {len(labels.unknown_runs)} "
-                f"run(s) ({shown}): their scans' rows are unknown")
-        (warn or (lambda m: print(m, file=sys.stderr)))(line)
-    return labels

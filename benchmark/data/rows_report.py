@@ -13,8 +13,9 @@ def summary(table: pd.DataFrame, labels: RowLabels) -> dict:
     """Per section its row bearing and inter-rows; per run its passes, inter-rows, headland and
     unknown shares (percent of its scans)."""
     names = labels.inter_row_names()
-    sections = [{"site": a.site, "section": a.section, "row_bearing_deg": round(a.bearing, 2),
-                 "inter_rows": len(a.inter_rows)} for a in labels.axes]
+    sections = [{"site": a.site, "section": a.section, "sensor": a.sensor,
+                 "row_bearing_deg": round(a.bearing, 2), "inter_rows": len(a.inter_rows)}
+                for a in labels.axes]
     runs = []
     for key, rows in runs_of(table):
         place = labels.place[rows]
@@ -32,8 +33,9 @@ def summary(table: pd.DataFrame, labels: RowLabels) -> dict:
 def summary_text(doc: dict) -> str:
     from tabulate import tabulate
 
-    head = "\n".join(f"{s['site']}/{s['section']}: rows at {s['row_bearing_deg']:.1f} deg, "
-                     f"{s['inter_rows']} inter-rows" for s in doc["sections"])
+    head = "\n".join(f"{s['site']}/{s['section']} ({s['sensor']}): rows at "
+                     f"{s['row_bearing_deg']:.1f} deg, {s['inter_rows']} inter-rows"
+                     for s in doc["sections"])
     rows = [{"run": r["run"], "scans": r["scans"], "passes": r["passes"],
              "inter-rows": len(r["inter_rows"]), "headland %": r["headland_pct"],
              "unknown %": r["unknown_pct"]} for r in doc["runs"]]
