@@ -33,6 +33,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vinebench.methods.pointnet_ops import (channel_norm, conv_norm, edge_conv, edge_terms,
+                                              folded, folding, gather_neighbours, knn,
+                                              max_over_points, pointwise, pooled_edges)
+
 CLUSTERS = 64
 POINT_FEATURES = 1024
 OUTPUT_DIM = 256
@@ -84,74 +88,6 @@ class TNet(nn.Module):
         return (self.fc3(x) + eye).view(-1, self.k, self.k)
 
 
-def pointwise(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
-    """A 1 x 1 convolution (C_in -> C_out), or a (1, C_in) one on a single channel, applied to
-    channels-last features (..., C_in) -> (..., C_out). It is the convolution over (B, C, N, ...)
-    computed as one matrix product, several times faster on CPU."""
-    return F.linear(x, conv.weight.flatten(1), conv.bias)
-
-
-def channel_norm(norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
-    """BatchNorm `norm` (2-D or 1-D, with its running statistics and training mode) over every
-    position of channels-last features (..., C), as it normalises (B, C, ...) features."""
-    c = x.shape[-1]
-    flat = x.reshape(-1, c, 1, 1) if isinstance(norm, nn.BatchNorm2d) else x.reshape(-1, c)
-    return norm(flat).view(x.shape)
-
-
-# Inference folds each BatchNorm (then a per-channel affine map of its running statistics) into
-# the matrix product before it, and takes ReLU after a max pool (both are monotone), so a layer
-# costs one product and no passes over its output for the norm: the same values to float
-# rounding. Training, and evaluation with gradients, take the plain layers.
-
-
-def _folding(norm: nn.Module | None) -> bool:
-    return norm is not None and not norm.training and not torch.is_grad_enabled()
-
-
-def folded(weight: torch.Tensor, bias: torch.Tensor | None,
-           norm: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
-    """(C_out, C_in) weight and bias of an eval-mode BatchNorm applied after x W^T + bias."""
-    alpha = norm.weight / torch.sqrt(norm.running_var + norm.eps)
-    beta = norm.bias - norm.running_mean * alpha
-    return weight * alpha[:, None], beta if bias is None else bias * alpha + beta
-
-
-def conv_norm(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor,
-              relu: bool = False) -> torch.Tensor:
-    """norm(pointwise(conv, x)), then ReLU when `relu`; without a norm, the product alone."""
-    if _folding(norm):
-        y = F.linear(x, *folded(conv.weight.flatten(1), conv.bias, norm))
-    elif not torch.is_grad_enabled() and norm is None:
-        y = pointwise(conv, x)
-    else:
-        y = pointwise(conv, x)
-        if norm is not None:
-            y = channel_norm(norm, y)
-        return F.relu(y) if relu else y
-    return y.relu_() if relu else y
-
-
-def max_over_points(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor,
-                    dim: int = 1) -> torch.Tensor:
-    """relu(norm(pointwise(conv, x))) of channels-last features, max-pooled over axis `dim` (the
-    N points of (B, N, C_in), or the k neighbours of (B, N, k, C_in) with dim=2).
-
-    At inference the bias is added after the pool: rounding x + b is monotone in x, so the
-    maximum of the sums is the sum at the maximum, bit for bit, and the products' output is
-    written once, without the bias broadcast into it first.
-    """
-    if torch.is_grad_enabled() or (norm is not None and norm.training):
-        return conv_norm(conv, norm, x, relu=True).amax(dim=dim)
-    weight, bias = conv.weight.flatten(1), conv.bias
-    if norm is not None:
-        weight, bias = folded(weight, bias, norm)
-    pooled = F.linear(x, weight).amax(dim=dim)
-    if bias is not None:
-        pooled += bias
-    return pooled.relu_()
-
-
 class GatingContext(nn.Module):
     """Context gating: y * sigmoid(BN(y W))."""
 
@@ -188,7 +124,7 @@ class NetVLADLoupe(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, n, d = x.shape
-        if _folding(self.bn1):
+        if folding(self.bn1):
             weight, bias = folded(self.cluster_weights.T, None, self.bn1)
             logits = F.linear(x, weight, bias)
         else:
@@ -230,100 +166,6 @@ class PointNetFeatures(nn.Module):
         return conv_norm(self.conv5, self.bn5, x)
 
 
-def knn(points: torch.Tensor, k: int) -> torch.Tensor:
-    """(B, N, k) indices of each point's k nearest points in (B, N, C), itself included.
-
-    Points in 3-D on the CPU go to a KD-tree (scipy), which ranks exact float64 distances and is
-    several times faster there than ranking N^2 scores. Otherwise each row is ranked by
-    |b|^2 - 2 a.b, the squared distance less the row's constant |a|^2, KNN_ROWS rows of one cloud
-    at a time (each row's scores and ranking are its own: a block of rows stays in cache and bounds
-    memory). Which of several equidistant points is taken can differ between the two.
-    """
-    if points.device.type == "cpu" and points.shape[2] <= 3:
-        return _kd_tree_knn(points, k)
-    out = []
-    for p in points:
-        squares = (p * p).sum(dim=1)[None, :]
-        out.append(torch.cat([torch.addmm(squares, p[s:s + KNN_ROWS], p.T, alpha=-2).topk(
-            k, dim=1, largest=False).indices for s in range(0, len(p), KNN_ROWS)]))
-    return torch.stack(out)
-
-
-KNN_ROWS = 512  # rows of a cloud ranked at once by `knn`
-
-
-def _kd_tree_knn(points: torch.Tensor, k: int) -> torch.Tensor:
-    import numpy as np
-    from scipy.spatial import cKDTree
-
-    clouds = points.detach().to(torch.float64).numpy()
-    workers = torch.get_num_threads()
-    index = [cKDTree(c).query(c, k=k, workers=workers)[1].reshape(len(c), k) for c in clouds]
-    return torch.from_numpy(np.stack(index).astype(np.int64))
-
-
-def gather_neighbours(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """(B, N, C) features at (B, N, k) neighbour indices -> (B, N, k, C), whole rows at a time."""
-    b, n, c = x.shape
-    rows = flat_rows(index).reshape(-1)
-    return x.reshape(b * n, c).index_select(0, rows).view(b, n, index.shape[2], c)
-
-
-def flat_rows(index: torch.Tensor) -> torch.Tensor:
-    """(B, N, k) neighbour indices within each cloud -> (B * N, k) rows of the clouds' points
-    laid end to end."""
-    b, n, k = index.shape
-    return (index + torch.arange(0, b * n, n, device=index.device).view(b, 1, 1)).view(b * n, k)
-
-
-def edge_terms(x: torch.Tensor, conv: nn.Conv2d,
-               norm: nn.Module | None) -> tuple[torch.Tensor, torch.Tensor, bool]:
-    """The two per-point terms of an edge convolution (see edge_conv) and whether `norm` is
-    folded into them."""
-    c = x.shape[2]
-    w, bias = conv.weight.flatten(1), conv.bias
-    fold = _folding(norm)
-    if fold:
-        w, bias = folded(w, bias, norm)
-    return F.linear(x, w[:, :c] - w[:, c:], bias), F.linear(x, w[:, c:]), fold
-
-
-def edge_conv(x: torch.Tensor, near: torch.Tensor, conv: nn.Conv2d,
-              norm: nn.Module | None = None) -> torch.Tensor:
-    """A 1x1 convolution (2C -> C') of the edge features [f_i, f_j - f_i] of (B, N, C) features
-    at (B, N, k) neighbour indices -> (B, N, k, C'); given `norm`, then the norm and ReLU.
-
-    With W = [W_c, W_d], an edge gives (W_c - W_d) f_i + W_d f_j + b: both terms are computed per
-    point and the second gathered, which spares the convolution over N x k edges.
-    """
-    own, other, fold = edge_terms(x, conv, norm)
-    y = gather_neighbours(other, near).add_(own.unsqueeze(2))
-    if fold:
-        return y.relu_()
-    return y if norm is None else F.relu(channel_norm(norm, y))
-
-
-NEIGHBOUR_CHUNK = 4096  # points whose edges are made and pooled at once at inference (one cloud)
-
-
-def pooled_edges(edges, near: torch.Tensor, conv: nn.Conv2d, norm: nn.Module) -> torch.Tensor:
-    """max_over_points(conv, norm, e, dim=2) of the (B, N, k, C) edge features e, at inference,
-    made and pooled NEIGHBOUR_CHUNK points at a time, never all at once: (B, N, C').
-
-    `edges(points, rows)` gives the (r, k, C) edges of the points `points` (a slice of the B * N
-    points laid end to end) from their (r, k) neighbours' rows there (`flat_rows`). The same
-    values as the whole tensor gives: each edge's product and each maximum are computed alike.
-    """
-    b, n, _ = near.shape
-    rows = flat_rows(near)
-    weight, bias = folded(conv.weight.flatten(1), conv.bias, norm)
-    out = torch.empty((b * n, weight.shape[0]), dtype=weight.dtype, device=weight.device)
-    for start in range(0, b * n, NEIGHBOUR_CHUNK):
-        part = slice(start, start + NEIGHBOUR_CHUNK)
-        torch.amax(F.linear(edges(part, rows[part]), weight), dim=1, out=out[part])
-    return out.add_(bias).relu_().view(b, n, -1)
-
-
 class LPDFeatures(nn.Module):
     """LPD-Net's feature network (FN-SF): 13 input channels -> (B, N, 1024) point features."""
 
@@ -354,7 +196,7 @@ class LPDFeatures(nn.Module):
         x = conv_norm(self.conv2, None, x, relu=True)                            # (B, N, 64)
         # feature-space graph: neighbours in the transformed space, edges of the untransformed
         near = knn(x @ self.feature_trans(x), self.k)
-        pooled = all(_folding(bn) for bn in (self.dg_bn1, self.dg_bn2, self.sn_bn1, self.sn_bn2))
+        pooled = all(folding(bn) for bn in (self.dg_bn1, self.dg_bn2, self.sn_bn1, self.sn_bn2))
         if pooled:  # inference: edges made and pooled a chunk of points at a time
             own, other, _ = (t.reshape(-1, t.shape[-1]) if torch.is_tensor(t) else t
                              for t in edge_terms(x, self.dg_conv1, self.dg_bn1))

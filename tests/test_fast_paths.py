@@ -66,7 +66,7 @@ def test_inference_folds_the_norms_into_the_products_without_changing_descriptor
 
 
 def test_edges_pooled_a_chunk_of_points_at_a_time_are_the_whole_tensors_bit_for_bit(monkeypatch):
-    from vinebench.methods import pointnet_nets as pn
+    from vinebench.methods import pointnet_ops as pn
 
     gen = torch.Generator().manual_seed(4)
     x = torch.randn(2, 300, 8, generator=gen)
@@ -86,7 +86,7 @@ def test_edges_pooled_a_chunk_of_points_at_a_time_are_the_whole_tensors_bit_for_
 
 def test_feature_space_neighbours_ranked_a_block_of_rows_at_a_time_are_the_whole_matrixs(
         monkeypatch):
-    from vinebench.methods import pointnet_nets as pn
+    from vinebench.methods import pointnet_ops as pn
 
     gen = torch.Generator().manual_seed(2)
     points = torch.randn(2, 50, 16, generator=gen)

@@ -10,7 +10,8 @@ from vinebench.errors import DataError
 from vinebench.methods.lpd_features import (EIGEN_FLOOR, FEATURES, K_RANGE, covariances, descending,
                                             dimensionality, entropy, local_features, lpd_input,
                                             neighbours, normalise)
-from vinebench.methods.pointnet_nets import build_network, edge_conv, gather_neighbours, knn
+from vinebench.methods.pointnet_nets import build_network
+from vinebench.methods.pointnet_ops import edge_conv, gather_neighbours, knn
 from vinebench.registry import build_method, resolve_method
 
 F = {name: i for i, name in enumerate(FEATURES)}

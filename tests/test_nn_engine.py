@@ -298,7 +298,7 @@ def test_convolution_gives_the_offset_by_offset_sums_bit_for_bit(k, stride):
 
 
 def test_row_sums_add_each_rows_products_in_pair_order():
-    from vinebench.nn.coords import RowSums
+    from vinebench.nn.kernelmap import RowSums
 
     rows = torch.tensor([2, 0, 2, 3, 2, 0])  # row 1 has no pair
     plan = RowSums.of(rows, 4)

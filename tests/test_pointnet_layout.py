@@ -10,7 +10,8 @@ import pytest
 torch = pytest.importorskip("torch")
 import torch.nn.functional as F  # noqa: E402
 
-from vinebench.methods.pointnet_nets import TNet, build_network, knn  # noqa: E402
+from vinebench.methods.pointnet_nets import TNet, build_network  # noqa: E402
+from vinebench.methods.pointnet_ops import knn  # noqa: E402
 
 
 def reference_tnet(t: TNet, x):

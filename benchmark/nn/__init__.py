@@ -7,7 +7,8 @@ pooling per batch item. Weights keep MinkowskiEngine's layout (kernel volume, C_
 offset order, so checkpoints of MinkowskiEngine networks load. Runs wherever PyTorch runs.
 """
 
-from vinebench.nn.coords import CoordinateManager, CoordinateSet, KernelMap, kernel_offsets
+from vinebench.nn.coords import CoordinateManager, CoordinateSet, kernel_offsets
+from vinebench.nn.kernelmap import KernelMap
 from vinebench.nn.modules import (BatchNorm, Convolution, ConvolutionTranspose, GeM, GELU,
                                   GlobalAvgPool, GlobalMaxPool, LayerNorm, ReLU, add,
                                   kaiming_normal_)

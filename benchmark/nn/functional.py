@@ -2,7 +2,7 @@
 
 A convolution is a sum over kernel offsets of gather -> matrix product -> add onto the output rows,
 along the pairs of its kernel map. The products of all offsets go into one buffer, one product per
-offset, and are added onto their rows by the map's RowSums plan (vinebench.nn.coords): one
+offset, and are added onto their rows by the map's RowSums plan (vinebench.nn.kernelmap): one
 contiguous addition per rank of a pair among its row's pairs, no scatter-add. The centre offset of
 a convolution that keeps its coordinates connects each voxel to itself and is one dense product
 without gather, the first term of every row's sum. The transpose of a 2x2x2 stride-2 (tiling) map
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from vinebench.nn.coords import KernelMap
+from vinebench.nn.kernelmap import KernelMap
 
 
 def _products(x: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
