@@ -1,7 +1,7 @@
 """Result records: one JSON file per (method + variant, protocol, dataset), validated on load.
 
 A record is written only when its run is complete, through a temporary file and a rename, so a
-reader never sees half of one; its writer holds the record's lock file (`writing`), so two
+reader never sees half of one; its writer holds the record's lock (vinebench.record_lock), so two
 processes sharing a results folder never write one record at once.
 
 Schema 2 keeps the per-pair and per-query detail in a compressed sidecar beside the JSON,
@@ -12,6 +12,11 @@ and its SHA-256 under `detail`; the sidecar is written first under its content-n
 the JSON, whose rename commits both. `load` reads both and returns the whole record, every pair's
 metrics derived from its ranks, exactly as the run made it. Schema 1 records (every pair's
 metrics inline, no ranks) are still read.
+
+Schema 3 adds each query's top-1 class, whether it has a true match and its row-aware rank, and
+the loop-closure curve, to the sidecar. Schema 4 moves each query's top-1 index and distance out
+of it into a binary file of their own (vinebench.top1_file), named under `detail.top1`: only a
+copy of the record that lacks that file (such as one kept in git) loads without them.
 """
 
 from __future__ import annotations
@@ -22,22 +27,23 @@ import json
 import math
 import zlib
 from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any
 
+from vinebench import top1_file
 from vinebench.atomic import TMP_MARK, atomic_write_bytes, atomic_write_text
-from vinebench.errors import RecordError, file_system_error
+from vinebench.errors import RecordError
 
-SCHEMA_VERSION = 3
-READABLE_SCHEMAS = (1, 2, 3)
+SCHEMA_VERSION = 4
+READABLE_SCHEMAS = (1, 2, 3, 4)
 DETAIL_MARK = ".detail-"
 DETAIL_SUFFIX = ".json.gz"
 # What the sidecar keeps of each pair; the pair's metrics are derived from these.
 _DETAIL_KEYS = ("label", "n_database", "queries_skipped", "first_hit")
-# ... and, from schema 3, each query's top-1 detail (vinebench.eval.vineyard.PAIR_KEYS), and the
-# record's loop-closure curve (CURVE_KEY) when the run scored them.
-_TOP1_KEYS = ("top1", "top1_distance", "top1_class", "positive", "row_first_hit")
+# ... and, from schema 3, each query's top-1 outcome and the record's loop-closure curve
+# (CURVE_KEY) when the run scored them; schema 3 kept the top-1 index and distance here too
+# (vinebench.top1_file.KEYS), schema 4 in a file of their own.
+_TOP1_KEYS = ("top1_class", "positive", "row_first_hit")
 CURVE_KEY = "loop_closure_curve"
 N_RECALL = 25
 # What `--overwrite` does with an existing record: keep it, recompute it, or reuse it when its
@@ -68,52 +74,6 @@ _NESTED = {
 
 def record_path(out: Path, dataset: str, protocol: str, method_spec: str) -> Path:
     return Path(out) / dataset / protocol / f"{method_spec}.json"
-
-
-def lock_path(path: Path) -> Path:
-    """The lock file a writer of record `path` holds (hidden, beside it, gone when none runs)."""
-    return Path(path).with_name(f".{Path(path).name}.lock")
-
-
-@contextmanager
-def writing(path: Path) -> Iterator[None]:
-    """Hold the lock of record `path` for the block: one process at a time makes a record, so two
-    runs of one cell into a shared results folder never interleave their writes (the second waits,
-    then finds the record complete). `running(path)` sees the lock from any process. Folders made
-    for the lock are removed again when the block leaves them empty (a run that failed)."""
-    from vinebench.locks import exclusive
-
-    path = Path(path)
-    made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]  # deepest first
-    with ExitStack() as stack:
-        stack.callback(_remove_empty, made)  # runs last, after the lock file is gone
-        while True:
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise file_system_error(exc, "write into", path.parent) from None
-            try:
-                stack.enter_context(exclusive(
-                    lock_path(path), f"record {path}, which another process is making", remove=True))
-                break
-            except FileNotFoundError:  # a failed run removed the empty folder meanwhile
-                continue
-        yield
-
-
-def _remove_empty(folders: list[Path]) -> None:
-    for folder in folders:
-        try:
-            folder.rmdir()
-        except OSError:
-            return
-
-
-def running(path: Path) -> bool:
-    """Whether a process is making record `path` now (holds its lock)."""
-    from vinebench.locks import held
-
-    return held(lock_path(path))
 
 
 def _check_recall(where: str, value: Any) -> None:
@@ -214,39 +174,67 @@ def save(path: Path, record: dict) -> None:
     validate(record, f"record for {path}")
     if record["schema_version"] != SCHEMA_VERSION:
         raise RecordError(f"record for {path}: only schema_version {SCHEMA_VERSION} is written")
+    from vinebench.record_lock import writing
+
     with writing(path):
         _save(path, record)
 
 
 def _save(path: Path, record: dict) -> None:
-    detail = _detail_bytes(record)
-    digest = hashlib.sha256(detail).hexdigest()
-    sidecar = path.with_name(f"{path.stem}{DETAIL_MARK}{digest[:16]}{DETAIL_SUFFIX}")
-    existed = sidecar.exists()
-    if not existed:
-        atomic_write_bytes(sidecar, detail)
-    doc = {**{k: v for k, v in record.items() if k != CURVE_KEY},
-           "splits": [{k: v for k, v in split.items() if k != "pairs"}
-                      for split in record["splits"]],
-           "detail": {"file": sidecar.name, "sha256": digest, "bytes": len(detail)}}
+    pairs = [pair for split in record["splits"] for pair in split["pairs"]]
     try:
+        retrievals = top1_file.encode(pairs)
+    except ValueError as exc:
+        raise RecordError(f"record for {path}: {exc}") from None
+    written: list[Path] = []
+    try:
+        detail = _companion(path, DETAIL_MARK, DETAIL_SUFFIX, _detail_bytes(record), written)
+        if retrievals is not None:
+            detail["top1"] = _companion(path, top1_file.MARK, top1_file.SUFFIX, retrievals, written)
+        doc = {**{k: v for k, v in record.items() if k != CURVE_KEY},
+               "splits": [{k: v for k, v in split.items() if k != "pairs"}
+                          for split in record["splits"]],
+               "detail": detail}
         atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
     except BaseException:
-        if not existed:
-            sidecar.unlink(missing_ok=True)
+        for made in written:
+            made.unlink(missing_ok=True)
         raise
-    for old in detail_files(path):
-        if old != sidecar:
+    kept = {path.with_name(detail["file"])} | (
+        {path.with_name(detail["top1"]["file"])} if "top1" in detail else set())
+    for old in companion_files(path):
+        if old not in kept:
             old.unlink(missing_ok=True)
+
+
+def _companion(path: Path, mark: str, suffix: str, data: bytes, written: list[Path]) -> dict:
+    """Write `data` beside record `path` under its content's name (unless there already); what
+    the record's JSON says of it. A file this call made is added to `written`."""
+    digest = hashlib.sha256(data).hexdigest()
+    target = path.with_name(f"{path.stem}{mark}{digest[:16]}{suffix}")
+    if not target.exists():
+        atomic_write_bytes(target, data)
+        written.append(target)
+    return {"file": target.name, "sha256": digest, "bytes": len(data)}
 
 
 def detail_files(path: Path) -> list[Path]:
     """The sidecar files beside record `path` (normally one)."""
-    prefix = f"{path.stem}{DETAIL_MARK}"
+    return _beside(Path(path), DETAIL_MARK, DETAIL_SUFFIX)
+
+
+def companion_files(path: Path) -> list[Path]:
+    """Every file that belongs to record `path`: its sidecars and its top-1 files."""
+    path = Path(path)
+    return detail_files(path) + _beside(path, top1_file.MARK, top1_file.SUFFIX)
+
+
+def _beside(path: Path, mark: str, suffix: str) -> list[Path]:
+    prefix = f"{path.stem}{mark}"
     if not path.parent.is_dir():
         return []
     return sorted(p for p in path.parent.iterdir()
-                  if p.name.startswith(prefix) and p.name.endswith(DETAIL_SUFFIX)
+                  if p.name.startswith(prefix) and p.name.endswith(suffix)
                   and TMP_MARK not in p.name)
 
 
@@ -359,19 +347,23 @@ def _with_detail(record: dict, path: Path) -> dict:
         if sum(p["queries_evaluated"] for p in pairs) != split.get("queries_evaluated"):
             raise damaged(f"split {split.get('label')!r} counts other queries than the record")
         rebuilt.append({**split, "pairs": pairs})
+    top1_file.attach([pair for split in rebuilt for pair in split["pairs"]], path, info.get("top1"))
     curve = {CURVE_KEY: detail[CURVE_KEY]} if isinstance(detail.get(CURVE_KEY), dict) else {}
     return {k: v for k, v in record.items() if k != "detail"} | {"splits": rebuilt} | curve
 
 
 def _top1_detail(kept: dict) -> dict:
-    """A sidecar pair's top-1 detail (schema 3), checked: one entry per query, or none at all."""
-    present = [k for k in _TOP1_KEYS if k in kept]
+    """A sidecar pair's top-1 detail (schema 3 and 4), checked: one entry per query, or none."""
+    inline = tuple(k for k in top1_file.KEYS if k in kept)  # schema 3 kept them here
+    keys = (*inline, *_TOP1_KEYS)
+    present = [k for k in keys if k in kept]
     if not present:
         return {}
-    if len(present) != len(_TOP1_KEYS):
-        raise ValueError(f"top-1 detail without {', '.join(sorted(set(_TOP1_KEYS) - set(present)))}")
+    if len(present) != len(keys) or inline not in ((), top1_file.KEYS):
+        missing = set(keys) - set(present) or set(top1_file.KEYS) - set(inline)
+        raise ValueError(f"top-1 detail without {', '.join(sorted(missing))}")
     n = len(kept["first_hit"]) + kept["queries_skipped"]
-    if any(len(kept[k]) != n for k in _TOP1_KEYS[:4]) or len(kept["row_first_hit"]) != len(
-            kept["first_hit"]):
+    if any(len(kept[k]) != n for k in keys if k != "row_first_hit") or len(
+            kept["row_first_hit"]) != len(kept["first_hit"]):
         raise ValueError("top-1 detail does not hold one entry per query")
-    return {k: kept[k] for k in _TOP1_KEYS}
+    return {k: kept[k] for k in keys}

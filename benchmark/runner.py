@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from vinebench import results
+from vinebench import record_lock, results
 from vinebench.atomic import check_writable
 from vinebench.checkpoints import check_checkpoint_file
 from vinebench.data.store import DatasetStore
@@ -98,7 +98,7 @@ def run(opts: RunOptions) -> RunOutcome:
     cell = resolve(opts)
     path = results.record_path(opts.out, cell.protocol.dataset, cell.protocol.name,
                                opts.method + record_tag(cell, opts))
-    with results.writing(path):
+    with record_lock.writing(path):
         return _run_cell(cell, path, opts, started)
 
 

@@ -200,7 +200,7 @@ class CellState:
 def suite_status(name: str, out: Path) -> list[CellState]:
     """Each cell of suite `name` in results folder `out`: running while a process holds its
     record's lock, done when its record is there and readable, missing otherwise."""
-    from vinebench import results
+    from vinebench import record_lock, results
     from vinebench.errors import RecordError
 
     from vinebench.runner import tag_of
@@ -212,7 +212,7 @@ def suite_status(name: str, out: Path) -> list[CellState]:
             tag = tag_of(fields.get("train_seed"), "auto", None,
                          fields.get("epochs") if fields.get("continued") else None)
             path = results.record_path(out, protocol(proto).dataset, proto, spec + tag)
-            if results.running(path):
+            if record_lock.running(path):
                 states.append(CellState(spec, proto, "running", path, variant=variant))
             elif not path.exists():
                 states.append(CellState(spec, proto, "missing", path, variant=variant))

@@ -5,7 +5,6 @@ code to the next)."""
 
 from __future__ import annotations
 
-import gzip
 import hashlib
 import json
 import os
@@ -47,7 +46,6 @@ def _digest(value) -> str:
 def _record_parts(record: dict) -> dict[str, str]:
     record = json.loads(json.dumps(record))
     record.pop("timings", None)
-    record.pop("detail", None)  # the sidecar's file name, hash and size: its content is compared
     prov = record.get("provenance", {})
     prov.pop("date", None)
     prov.pop("git", None)
@@ -71,14 +69,16 @@ def _drop_build_times(source) -> None:
 
 
 def digests(work: Path) -> dict:
-    """{record file: {top-level key: digest}, detail of each: digest, report file: digest}."""
+    """{record file: {top-level key: digest}, report file: digest}. A record is compared as
+    `results.load` reads it, its detail files merged in, so what is compared is its content, not
+    the layout its schema version gives it on disk."""
+    from vinebench import results
+
     out: dict = {}
     for path in sorted((work / "results").rglob("*.json")):
-        record = json.loads(path.read_text())
-        name = str(path.relative_to(work / "results"))
-        out[name] = _record_parts(record)
-        detail = path.parent / record["detail"]["file"]  # before _record_parts drops it
-        out[name]["detail content"] = _digest(json.loads(gzip.decompress(detail.read_bytes())))
+        record = results.load(path)
+        record.pop("schema_version")
+        out[str(path.relative_to(work / "results"))] = _record_parts(record)
     for path in sorted((work / "report").rglob("*")):
         if path.suffix in (".md", ".csv"):
             text = _CHANGING.sub("-", path.read_text())

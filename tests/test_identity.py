@@ -2,8 +2,9 @@
 
 tests/data/identity_tiny.json holds the digests (tests/identity.py) of what tests.identity.COMMANDS
 and a report made on the tiny twin with the code of the commit it names: two handcrafted methods
-and MinkUNeXt-VINE trained with the smoke recipe, every field of the records but the timings, the
-date and the code revision, the content of their detail files, and every table of the report
+and MinkUNeXt-VINE trained with the smoke recipe, every field of the records as they load (their
+detail files merged in) but the timings, the date, the code revision and the schema version (how
+the record lies on disk), and every table of the report
 (figures are not compared: their files embed the date). The same commands run with this code must
 give the same digests. Float results depend on the processor and the library versions, so the
 comparison holds on the environment the fixture was made in and is skipped elsewhere; remake the

@@ -17,7 +17,7 @@ def test_a_record_and_its_sidecar_read_back_as_the_run_made_it(tmp_path):
     path = save(tmp_path, rec)
     (sidecar,) = results.detail_files(path)
     doc = json.loads(path.read_text())
-    assert doc["schema_version"] == results.SCHEMA_VERSION == 3
+    assert doc["schema_version"] == results.SCHEMA_VERSION == 4
     assert doc["detail"]["file"] == sidecar.name and sidecar.name.startswith("scan_context.detail-")
     assert all("pairs" not in split for split in doc["splits"])
     assert doc["recall_at"] == rec["recall_at"] and doc["recall_at_1pct"] == 87.5
@@ -94,12 +94,12 @@ def test_schema_1_records_still_load_without_ranks(tmp_path):
     old = results.load(path)
     assert old["schema_version"] == 1 and old["recall_at"] == rec["recall_at"]
     assert "first_hit" not in old["splits"][0]["pairs"][0]
-    with pytest.raises(RecordError, match="only schema_version 3 is written"):
+    with pytest.raises(RecordError, match="only schema_version 4 is written"):
         results.save(tmp_path / "again.json", old)
     doc = json.loads(path.read_text())
-    doc["schema_version"] = 4
+    doc["schema_version"] = 5
     path.write_text(json.dumps(doc))
-    with pytest.raises(RecordError, match="schema_version 4, this vinebench reads 1, 2, 3: upgrade"):
+    with pytest.raises(RecordError, match="schema_version 5, this vinebench reads 1, 2, 3, 4: upgrade"):
         results.load(path)
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from vinebench import results
+from vinebench import record_lock, results
 from vinebench.errors import VinebenchError
 from vinebench.shards import Shard, cell_groups, parse_shard, shard_cells, slices
 
@@ -111,7 +111,7 @@ def test_two_processes_run_the_shards_of_a_suite_into_one_folder(tiny_twins_cach
 
     # a cell whose record a process is making is `running`, seen from another process
     cell = states[0].path
-    with results.writing(cell):
+    with record_lock.writing(cell):
         status = vinebench(script, "suite", "status", "mini", "--out", str(out), cache=tiny_twins_cache)
         text, err = status.communicate(timeout=120)
     assert status.returncode == 0, err

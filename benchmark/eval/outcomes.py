@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 
 from vinebench.data.rows import HEADLAND, IN_ROW, UNKNOWN, RowLabels
 from vinebench.eval.metrics import MAX_N, MISS, one_percent, ranked_matches
+from vinebench.top1_file import as_reported
 
 CLASSES = ("correct", "adjacent_row", "same_row_far", "far")
 CORRECT, ADJACENT_ROW, SAME_ROW_FAR, FAR = range(4)
@@ -65,7 +66,7 @@ def descriptor_distance(db: np.ndarray, q: np.ndarray, top1: np.ndarray, similar
         d = 1.0 - np.where(na * nb > 0, cos, 0.0)
     else:
         d = np.linalg.norm(a - b, axis=1)
-    return d.astype(np.float32).astype(str).astype(np.float64)
+    return as_reported(d)
 
 
 def pair_outcomes(ctx: QueryContext, database: np.ndarray, queries: np.ndarray,

@@ -288,7 +288,7 @@ def _run_grid(grid: Sequence[GridCell], twins: dict[tuple, tuple], parts: dict[s
 
 
 def _remove_record(path: Path) -> None:
-    for sidecar in results.detail_files(path):
+    for sidecar in results.companion_files(path):
         sidecar.unlink(missing_ok=True)
     path.unlink(missing_ok=True)
 
