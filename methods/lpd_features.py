@@ -57,8 +57,10 @@ def covariances(xyz: np.ndarray, index: np.ndarray, ks: tuple[int, ...]) -> np.n
 
     Offsets from the point itself keep the sums small, so the one-pass formula stays accurate.
     """
-    offsets = np.moveaxis(xyz[index] - xyz[:, None, :], 2, 0)  # (3, N, K)
-    terms = np.concatenate([offsets, np.stack([offsets[i] * offsets[j] for i, j in _PAIRS])])
+    terms = np.empty((9, *index.shape))  # the offsets (3, N, K), then their six products
+    np.subtract(xyz[index].transpose(2, 0, 1), xyz.T[:, :, None], out=terms[:3])
+    for p, (i, j) in enumerate(_PAIRS):
+        np.multiply(terms[i], terms[j], out=terms[3 + p])
     starts = np.array((0, *ks[:-1]), dtype=np.intp)
     sums = np.cumsum(np.add.reduceat(terms, starts, axis=2), axis=2)  # (9, N, len(ks))
     k = np.asarray(ks, dtype=np.float64)
@@ -67,6 +69,13 @@ def covariances(xyz: np.ndarray, index: np.ndarray, ks: tuple[int, ...]) -> np.n
     for p, (i, j) in enumerate(_PAIRS):
         cov[:, :, i, j] = cov[:, :, j, i] = (sums[3 + p] - k * mean[i] * mean[j]) / (k - 1)
     return cov
+
+
+def prefix_extremes(values: np.ndarray, ks: tuple[int, ...], ufunc: np.ufunc) -> np.ndarray:
+    """(N, len(ks)) ufunc (np.maximum or np.minimum) over the first k of each row of (N, K)
+    `values`, for every k in ks."""
+    starts = np.array((0, *ks[:-1]), dtype=np.intp)
+    return ufunc.accumulate(ufunc.reduceat(values, starts, axis=1), axis=1)
 
 
 def descending(eigenvalues: np.ndarray) -> np.ndarray:
@@ -114,10 +123,8 @@ def local_features(xyz: np.ndarray, ks: tuple[int, ...] = K_RANGE,
     half_gap = np.sqrt(((a - c) / 2) ** 2 + b**2)
     m1 = np.maximum((a + c) / 2 + half_gap, EIGEN_FLOOR)
     m2 = np.maximum((a + c) / 2 - half_gap, EIGEN_FLOOR)
-    z = xyz[index, 2]
-    within = np.arange(index.shape[1])[None, :] < k[:, None]
-    z_max = np.where(within, z, -np.inf).max(axis=1)
-    z_min = np.where(within, z, np.inf).min(axis=1)
+    z_max, z_min = (prefix_extremes(xyz[index, 2], ks, ufunc)[rows, choice]
+                    for ufunc in (np.maximum, np.minimum))
     features = np.stack([
         l3 / total,
         np.cbrt(product) / total,

@@ -13,6 +13,7 @@ does not import torch.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -28,7 +29,28 @@ class LPDNetMethod(PointNetMethod):
         """(points, 13) float32: the points, then their ten normalised local features."""
         from vinebench.methods.lpd_features import lpd_input
 
-        return lpd_input(self.sampling(cloud, rng), workers=self.config.get("threads") or -1)
+        return lpd_input(self.sampling(cloud, rng), workers=self._workers())
+
+    def library_part(self, inputs: Sequence[np.ndarray]) -> None:
+        """The KD-tree neighbour searches of `network_input` and the network on `inputs` alone:
+        each input's 100 nearest neighbours among its distinct points (found again here) for its
+        local features, and, where `knn` takes a KD-tree, its cartesian graph's k nearest points.
+        What `vinebench bench embed` counts as the searches LPD-Net cannot avoid."""
+        import torch
+
+        from vinebench.methods.lpd_features import K_RANGE, neighbours
+        from vinebench.methods.pointnet_nets import GRAPH_K
+        from vinebench.methods.pointnet_ops import kd_tree_knn, searches_kd_tree
+
+        for points in inputs:
+            distinct = np.unique(points[:, :3], axis=0).astype(np.float64)
+            neighbours(distinct, min(K_RANGE[-1], len(distinct)), self._workers())
+            xyz = torch.from_numpy(np.ascontiguousarray(points[None, :, :3])).to(self.device)
+            if searches_kd_tree(xyz):
+                kd_tree_knn(xyz, GRAPH_K)
+
+    def _workers(self) -> int:
+        return self.config.get("threads") or -1
 
 
 META = MethodMeta(

@@ -35,7 +35,8 @@ from torch import nn
 
 from vinebench.methods.pointnet_ops import (channel_norm, conv_norm, edge_conv, edge_terms,
                                               folded, folding, gather_neighbours, knn,
-                                              max_over_points, pointwise, pooled_edges)
+                                              max_over_points, normalised_, pointwise,
+                                              pooled_edges)
 
 CLUSTERS = 64
 POINT_FEATURES = 1024
@@ -220,7 +221,7 @@ class LPDFeatures(nn.Module):
         x = conv_norm(self.conv3, None, x, relu=True)
         x = conv_norm(self.conv4, None, x, relu=True)
         x = conv_norm(self.conv5, None, x, relu=True)
-        return F.normalize(x, dim=2)
+        return F.normalize(x, dim=2) if torch.is_grad_enabled() else normalised_(x, dim=2)
 
 
 class VladNetwork(nn.Module):

@@ -77,6 +77,12 @@ def max_over_points(conv: nn.Conv2d, norm: nn.Module | None, x: torch.Tensor,
     return pooled.relu_()
 
 
+def normalised_(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """F.normalize(x, dim=dim) written into x, the same values: at inference it spares a new
+    tensor of x's size (on the CPU, most of the normalisation's time is its output's first use)."""
+    return x.div_(torch.linalg.vector_norm(x, 2, dim, keepdim=True).clamp_min_(1e-12))
+
+
 def knn(points: torch.Tensor, k: int) -> torch.Tensor:
     """(B, N, k) indices of each point's k nearest points in (B, N, C), itself included.
 
@@ -86,8 +92,8 @@ def knn(points: torch.Tensor, k: int) -> torch.Tensor:
     at a time (each row's scores and ranking are its own: a block of rows stays in cache and bounds
     memory). Which of several equidistant points is taken can differ between the two.
     """
-    if points.device.type == "cpu" and points.shape[2] <= 3:
-        return _kd_tree_knn(points, k)
+    if searches_kd_tree(points):
+        return kd_tree_knn(points, k)
     out = []
     for p in points:
         squares = (p * p).sum(dim=1)[None, :]
@@ -99,7 +105,13 @@ def knn(points: torch.Tensor, k: int) -> torch.Tensor:
 KNN_ROWS = 512  # rows of a cloud ranked at once by `knn`
 
 
-def _kd_tree_knn(points: torch.Tensor, k: int) -> torch.Tensor:
+def searches_kd_tree(points: torch.Tensor) -> bool:
+    """Whether `knn` searches the (B, N, C) points with a KD-tree (3-D points on the CPU)."""
+    return points.device.type == "cpu" and points.shape[2] <= 3
+
+
+def kd_tree_knn(points: torch.Tensor, k: int) -> torch.Tensor:
+    """`knn` of 3-D points on the CPU: each cloud's exact float64 KD-tree query (scipy)."""
     import numpy as np
     from scipy.spatial import cKDTree
 

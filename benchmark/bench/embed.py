@@ -13,11 +13,12 @@ scans over read plus embed(). `bound_s` is the compute bound of the network part
 floating-point operations of its matrix products and convolutions (counted by torch's
 FlopCounterMode on the same inputs) at the speed a 2,048 x 2,048 float32 matmul reaches in the
 same run; None for a method without a torch network. `unavoidable_s` is the part of the time the
-method cannot avoid, each piece timed alone in the same run: the reading, and for a torch network
-its matrix products and convolutions replayed one by one on fresh tensors of the shapes and
-layouts the network gave them, or for a method with library calls (`library_part`, FPFH's Open3D
-calls) those calls on its inputs; `unavoidable_share` is its share of the read plus embed() time
-(None for a method with neither). Learned methods run on their seeded initial weights (speed does
+method cannot avoid, each piece timed alone in the same run: the reading; for a torch network its
+matrix products and convolutions, and the k-smallest selections (`topk`) of its exact neighbour
+searches, replayed one by one on fresh tensors of the shapes and layouts the network gave them;
+and for a method with library calls (`library_part`: FPFH's Open3D calls, LPD-Net's KD-tree
+neighbour searches) those calls on its inputs. `unavoidable_share` is its share of the read plus
+embed() time (None for a method with neither). Learned methods run on their seeded initial weights (speed does
 not depend on them). OMP_WAIT_POLICY is PASSIVE unless set, as `vinebench run` embeds: OpenMP
 threads that spin while they wait make embedding several times slower on a busy machine.
 """
@@ -109,11 +110,14 @@ def network_flops(method, inputs: list) -> float | None:
 # decompose into mm, addmm and bmm.
 PRODUCTS = ("mm", "addmm", "bmm", "baddbmm", "matmul", "linear", "convolution", "conv1d", "conv2d",
             "conv3d")
+# The selection of an exact k-nearest-neighbour search among scores the network computed (torch's
+# top-k; a thresholded or partitioned selection was not faster on the CPU here).
+SELECTIONS = ("topk",)
 
 
-def recorded_products(method, inputs: list) -> list:
-    """(op, args, kwargs) of every matrix product and convolution of the method's network on
-    `inputs`, each tensor argument kept as (shape, stride, dtype)."""
+def recorded_products(method, inputs: list, ops: tuple[str, ...] = PRODUCTS) -> list:
+    """(op, args, kwargs) of every call of `ops` (by default every matrix product and convolution)
+    of the method's network on `inputs`, each tensor argument kept as (shape, stride, dtype)."""
     import torch
     from torch.utils._python_dispatch import TorchDispatchMode
 
@@ -129,7 +133,7 @@ def recorded_products(method, inputs: list) -> list:
 
         def __torch_dispatch__(self, func, types, args=(), kwargs=None):
             kwargs = kwargs or {}
-            if func.overloadpacket.__name__ in PRODUCTS:
+            if func.overloadpacket.__name__ in ops:
                 self.calls.append((func, [meta(a) for a in args],
                                    {k: meta(v) for k, v in kwargs.items()}))
             return func(*args, **kwargs)
@@ -160,11 +164,12 @@ def products_seconds(calls: list) -> float:
 def unavoidable_seconds(method, inputs: list) -> float | None:
     """The method's unavoidable compute on `inputs` timed alone (see the module docstring), or
     None when it has neither a torch network nor library calls."""
+    parts = []
     if hasattr(method, "library_part"):
-        return _seconds(lambda: method.library_part(inputs))
+        parts.append(_seconds(lambda: method.library_part(inputs)))
     if hasattr(method, "net"):
-        return products_seconds(recorded_products(method, inputs))
-    return None
+        parts.append(products_seconds(recorded_products(method, inputs, PRODUCTS + SELECTIONS)))
+    return sum(parts) if parts else None
 
 
 def _seconds(fn) -> float:
