@@ -36,7 +36,7 @@ from torch import nn
 from vinebench.methods.pointnet_ops import (channel_norm, conv_norm, edge_conv, edge_terms,
                                               folded, folding, gather_neighbours, knn,
                                               max_over_points, normalised_, pointwise,
-                                              pooled_edges)
+                                              pooled_edges, pooled_neighbours)
 
 CLUSTERS = 64
 POINT_FEATURES = 1024
@@ -207,13 +207,15 @@ class LPDFeatures(nn.Module):
         else:
             x = edge_conv(x, near, self.dg_conv1, self.dg_bn1)                    # (B, N, k, 64)
             x = max_over_points(self.dg_conv2, self.dg_bn2, x, dim=2)
-        # cartesian graph: neighbours in xyz (before the input transform), their features; the
-        # first 1x1 convolution, its norm and ReLU commute with the gather at inference.
+        # cartesian graph: neighbours in xyz (before the input transform), their features; both
+        # 1x1 convolutions (the second before its bias, norm and ReLU) commute with the gather
+        # at inference.
         near = knn(xyz, self.k)
         if pooled:
             h = conv_norm(self.sn_conv1, self.sn_bn1, x, relu=True).reshape(-1, x.shape[2])
-            x = pooled_edges(lambda part, rows: h.index_select(0, rows.reshape(-1)).view(
-                *rows.shape, -1), near, self.sn_conv2, self.sn_bn2)
+            weight, bias = folded(self.sn_conv2.weight.flatten(1), self.sn_conv2.bias, self.sn_bn2)
+            x = pooled_neighbours(F.linear(h, weight), near).add_(bias).relu_().view(
+                *near.shape[:2], -1)
         else:
             x = gather_neighbours(pointwise(self.sn_conv1, x), near)
             x = F.relu(channel_norm(self.sn_bn1, x))

@@ -181,3 +181,18 @@ def pooled_edges(edges, near: torch.Tensor, conv: nn.Conv2d, norm: nn.Module) ->
         part = slice(start, start + NEIGHBOUR_CHUNK)
         torch.amax(F.linear(edges(part, rows[part]), weight), dim=1, out=out[part])
     return out.add_(bias).relu_().view(b, n, -1)
+
+
+def pooled_neighbours(values: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
+    """Each point's maximum of the (B * N, C) per-point `values` over its (B, N, k) neighbours,
+    NEIGHBOUR_CHUNK points at a time: (B * N, C). A pooled edge convolution whose edges are the
+    neighbours' features alone is this of their products: the product of each neighbour once per
+    point instead of once per edge, the same values."""
+    b, n, k = near.shape
+    rows = flat_rows(near)
+    out = torch.empty((b * n, values.shape[1]), dtype=values.dtype, device=values.device)
+    for start in range(0, b * n, NEIGHBOUR_CHUNK):
+        part = rows[start:start + NEIGHBOUR_CHUNK]
+        torch.amax(values.index_select(0, part.reshape(-1)).view(len(part), k, -1), dim=1,
+                   out=out[start:start + NEIGHBOUR_CHUNK])
+    return out

@@ -192,6 +192,30 @@ def test_bench_embed_records_a_networks_products_with_their_shapes_and_layouts()
     assert products_seconds(calls) > 0 and products_seconds([]) == 0
 
 
+def test_bench_embed_counts_lpdnets_neighbour_searches_and_selections(monkeypatch):
+    from vinebench.bench.embed import SELECTIONS, recorded_products
+    from vinebench.methods import lpd_features, pointnet_ops
+
+    m = build_for_benchmark("lpdnet", device="cpu", points=256)
+    rng = np.random.default_rng(3)
+    clouds = [rng.uniform(-30, 30, (n, 4)).astype(np.float32) for n in (5000, 150)]
+    inputs = [m.network_input(c) for c in clouds]
+    # the feature-space graph's top-20 of each block of ranked rows, the KD-tree's searches aside
+    calls = recorded_products(m, inputs, SELECTIONS)
+    assert [c[0].overloadpacket.__name__ for c in calls] == ["topk", "topk"]
+    assert [c[1][0][1] for c in calls] == [(256, 256), (256, 256)] and calls[0][1][1] == 20
+    searched = []
+    for module, name in ((lpd_features, "neighbours"), (pointnet_ops, "kd_tree_knn")):
+        real = getattr(module, name)
+        monkeypatch.setattr(module, name, lambda points, k, *a, real=real, name=name: (
+            searched.append((name, tuple(points.shape), k)), real(points, k, *a))[1])
+    m.library_part(inputs)
+    # the local features' 100 nearest among the distinct points (150 of the second cloud's 256
+    # padded ones), the cartesian graph's 20 nearest among all
+    assert searched == [("neighbours", (256, 3), 100), ("kd_tree_knn", (1, 256, 3), 20),
+                        ("neighbours", (150, 3), 100), ("kd_tree_knn", (1, 256, 3), 20)]
+
+
 def test_bench_evaluation_times_the_whole_evaluation_against_the_searches(tmp_path, zone_store):
     out = tmp_path / "evaluation.json"
     assert main(["bench", "evaluation", "--protocol", "tempo_livox_zones", "--data",

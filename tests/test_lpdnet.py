@@ -9,9 +9,9 @@ import torch
 from vinebench.errors import DataError
 from vinebench.methods.lpd_features import (EIGEN_FLOOR, FEATURES, K_RANGE, covariances, descending,
                                             dimensionality, entropy, local_features, lpd_input,
-                                            neighbours, normalise)
+                                            neighbours, normalise, prefix_extremes)
 from vinebench.methods.pointnet_nets import build_network
-from vinebench.methods.pointnet_ops import edge_conv, gather_neighbours, knn
+from vinebench.methods.pointnet_ops import edge_conv, gather_neighbours, knn, normalised_
 from vinebench.registry import build_method, resolve_method
 
 F = {name: i for i, name in enumerate(FEATURES)}
@@ -206,3 +206,65 @@ def test_the_method_input_is_the_sampled_points_and_their_features():
     x = m.network_input(cloud)
     np.testing.assert_array_equal(x, lpd_input(m.sampling(cloud)))
     assert x.shape == (256, 13)
+
+
+# ---- the fast paths against the plain computations they replace --------------------------------
+def plain_covariances(xyz: np.ndarray, index: np.ndarray, ks) -> np.ndarray:
+    """The covariances of every prefix from the offsets and their products stacked anew."""
+    offsets = np.moveaxis(xyz[index] - xyz[:, None, :], 2, 0)
+    pairs = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    terms = np.concatenate([offsets, np.stack([offsets[i] * offsets[j] for i, j in pairs])])
+    sums = np.cumsum(np.add.reduceat(terms, np.array((0, *ks[:-1])), axis=2), axis=2)
+    k = np.asarray(ks, dtype=np.float64)
+    mean = sums[:3] / k
+    cov = np.empty((len(xyz), len(ks), 3, 3))
+    for p, (i, j) in enumerate(pairs):
+        cov[:, :, i, j] = cov[:, :, j, i] = (sums[3 + p] - k * mean[i] * mean[j]) / (k - 1)
+    return cov
+
+
+def test_the_covariances_and_height_ranges_are_those_of_the_plain_computation():
+    # a regular grid, every neighbourhood full of equidistant points, and a scattered cloud
+    rng = np.random.default_rng(8)
+    for xyz in (grid(np.arange(8.0), np.arange(6.0), np.arange(3.0)) * 0.1,
+                rng.uniform(-1, 1, (500, 3)) * [1.0, 1.0, 0.2]):
+        index = neighbours(xyz, 100)
+        np.testing.assert_array_equal(covariances(xyz, index, K_RANGE),
+                                      plain_covariances(xyz, index, K_RANGE))
+        z = xyz[index, 2]
+        for k_i, k in enumerate(K_RANGE):
+            np.testing.assert_array_equal(prefix_extremes(z, K_RANGE, np.maximum)[:, k_i],
+                                          z[:, :k].max(axis=1))
+            np.testing.assert_array_equal(prefix_extremes(z, K_RANGE, np.minimum)[:, k_i],
+                                          z[:, :k].min(axis=1))
+
+
+def test_prefix_extremes_by_hand():
+    values = np.array([[3.0, 1.0, 4.0, 1.0, 5.0, 9.0], [2.0, 7.0, 1.0, 8.0, 2.0, 8.0]])
+    np.testing.assert_array_equal(prefix_extremes(values, (2, 4, 6), np.maximum),
+                                  [[3, 4, 9], [7, 8, 8]])
+    np.testing.assert_array_equal(prefix_extremes(values, (2, 4, 6), np.minimum),
+                                  [[1, 1, 1], [2, 1, 1]])
+
+
+def test_equidistant_neighbours_are_taken_in_the_order_of_today():
+    # the origin, four points at distance 1, two at distance 2: the 3 nearest of the origin are
+    # itself and two of the four. Which two is each search's own pick among equals, pinned here:
+    # the KD-tree's (local features, cartesian graph) and the ranked scores' (feature space).
+    xyz = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [2, 0, 0],
+                    [0, 2, 0]], dtype=np.float64)
+    np.testing.assert_array_equal(neighbours(xyz, 3)[0], [0, 2, 1])
+    np.testing.assert_array_equal(neighbours(xyz, 7)[0], [0, 1, 3, 4, 2, 6, 5])
+    points = torch.from_numpy(xyz)[None].float()
+    assert knn(points, 3)[0, 0].tolist() == [0, 2, 1]
+    features = torch.cat([points, torch.zeros(1, 7, 61)], dim=2)  # the same points in 64-D
+    assert knn(features, 3)[0, 0].tolist() == [0, 1, 4]
+    assert knn(features, 7)[0, 0].tolist() == [0, 1, 4, 2, 3, 6, 5]
+
+
+def test_the_in_place_normalisation_equals_f_normalize():
+    x = torch.randn(2, 7, 5)
+    x[1, 3] = 0  # a zero row stays zero, as F.normalize's eps keeps it
+    torch.testing.assert_close(normalised_(x.clone(), dim=2), torch.nn.functional.normalize(x, dim=2),
+                               rtol=0, atol=0)
+    assert torch.equal(normalised_(x.clone(), dim=1), torch.nn.functional.normalize(x, dim=1))
