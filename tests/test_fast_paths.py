@@ -80,6 +80,11 @@ def test_edges_pooled_a_chunk_of_points_at_a_time_are_the_whole_tensors_bit_for_
         pooled = pn.pooled_edges(lambda part, rows: h.index_select(0, rows.reshape(-1)).view(
             *rows.shape, -1), near, conv, norm)
     assert pooled.shape == (2, 300, 16) and torch.equal(pooled, whole)
+    # edges that are the neighbours' features alone: their products once per point, then pooled
+    with torch.inference_mode():
+        weight, bias = pn.folded(conv.weight.flatten(1), conv.bias, norm)
+        once = pn.pooled_neighbours(torch.nn.functional.linear(h, weight), near).add_(bias)
+    assert torch.equal(once.relu().view(2, 300, 16), whole)
     # the gather takes each cloud's own points
     assert torch.equal(pn.gather_neighbours(x, near)[1, 7, 2], x[1, near[1, 7, 2]])
 
