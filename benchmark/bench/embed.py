@@ -7,7 +7,8 @@ The scans are those of one sensor of a dataset store (`--data STORE`, or the syn
 - preprocess: the method's input step (`network_input`: filter, normalise, voxelise or sample),
 - network: the network, or for a handcrafted method its descriptor, on those inputs
   (`embed_inputs`),
-- other: the rest of the method's embed() (batching, copies).
+- other: the rest of the method's embed() (batching, copies); none where embed() makes the next
+  batch's inputs while the network runs (the point networks), and so takes less than the two.
 A method without that split (`Staged`) counts all of embed() as network. `scans_per_s` is the
 scans over read plus embed(). `bound_s` is the compute bound of the network part: the
 floating-point operations of its matrix products and convolutions (counted by torch's
@@ -18,8 +19,8 @@ matrix products and convolutions, and the k-smallest selections (`topk`) of its 
 searches, replayed one by one on fresh tensors of the shapes and layouts the network gave them;
 and for a method with library calls (`library_part`: FPFH's Open3D calls, LPD-Net's KD-tree
 neighbour searches) those calls on its inputs. `unavoidable_share` is its share of the read plus
-embed() time (None for a method with neither). Learned methods run on their seeded initial weights (speed does
-not depend on them). OMP_WAIT_POLICY is PASSIVE unless set, as `vinebench run` embeds: OpenMP
+embed() time (None for a method with neither). Learned methods run on their seeded initial
+weights (speed does not depend on them). OMP_WAIT_POLICY is PASSIVE unless set, as `vinebench run` embeds: OpenMP
 threads that spin while they wait make embedding several times slower on a busy machine.
 """
 
