@@ -17,7 +17,6 @@ loaded or trained the method refuses to embed. This module does not import torch
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -98,38 +97,26 @@ class PointNetMethod(LearnedMethod):
 
     # ---- embedding ---------------------------------------------------------------------------
     def embed(self, clouds: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
-        """Descriptors of the clouds; the next batch's inputs are made on a second thread while
-        the network runs on the current one (numpy, scipy and torch release the GIL)."""
         self.require_weights()
-        return self._embed(lambda i: self._input(i, clouds[i]), len(clouds), progress,
-                           overlap=True)
+        return self._embed(lambda i: self._input(i, clouds[i]), len(clouds), progress)
 
     def embed_inputs(self, inputs: Sequence[np.ndarray], progress: Progress | None = None) -> np.ndarray:
         """Descriptors of the clouds' network inputs (`network_input`)."""
         self.require_weights()
         return self._embed(lambda i: inputs[i], len(inputs), progress)
 
-    def _embed(self, input_of, n: int, progress: Progress | None,
-               overlap: bool = False) -> np.ndarray:
+    def _embed(self, input_of, n: int, progress: Progress | None) -> np.ndarray:
         import torch
 
         out = np.empty((n, self.meta.dim), dtype=np.float32)
-        starts = range(0, n, self.batch_size)
-
-        def batch(start: int) -> list[np.ndarray]:
-            return [input_of(i) for i in range(start, min(n, start + self.batch_size))]
-
         training = self.net.training
         self.net.eval()
         try:
-            with ThreadPoolExecutor(1) as pool, torch.inference_mode():
-                ahead = pool.submit(batch, 0) if overlap and n else None
-                for start in starts:
-                    inputs = ahead.result() if ahead is not None else batch(start)
-                    if ahead is not None and start + self.batch_size < n:
-                        ahead = pool.submit(batch, start + self.batch_size)
-                    stop = start + len(inputs)
-                    out[start:stop] = self.forward(self._stack(inputs)).float().cpu().numpy()
+            with torch.inference_mode():
+                for start in range(0, n, self.batch_size):
+                    stop = min(n, start + self.batch_size)
+                    x = self._stack([input_of(i) for i in range(start, stop)])
+                    out[start:stop] = self.forward(x).float().cpu().numpy()
                     if progress is not None:
                         progress(stop - start)
         finally:

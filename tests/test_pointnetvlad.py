@@ -185,7 +185,6 @@ def test_embedding_is_deterministic_batched_and_reports_progress(name):
     one_by_one = np.concatenate([m.embed([c]) for c in data])
     np.testing.assert_allclose(one_by_one, a, rtol=1e-4, atol=1e-5)
     assert m.embed([]).shape == (0, 256)
-    # the inputs of each next batch made while the network runs: the descriptors of the inputs
     np.testing.assert_array_equal(m.embed_inputs([m.network_input(c) for c in data]), a)
 
 
@@ -194,7 +193,7 @@ def test_a_cloud_that_cannot_be_sampled_is_named():
     bad = clouds(1)[0][:5]
     with pytest.raises(DataError, match=r"pointnetvlad, cloud 1: the cloud has 5 usable points"):
         m.embed([clouds(1)[0], bad])
-    m = trained("pointnetvlad", batch_size=2)  # in a batch made ahead, while another one runs
+    m = trained("pointnetvlad", batch_size=2)  # in a later batch
     with pytest.raises(DataError, match=r"pointnetvlad, cloud 4: the cloud has 5 usable points"):
         m.embed(clouds(4) + [bad])
 

@@ -7,8 +7,7 @@ The scans are those of one sensor of a dataset store (`--data STORE`, or the syn
 - preprocess: the method's input step (`network_input`: filter, normalise, voxelise or sample),
 - network: the network, or for a handcrafted method its descriptor, on those inputs
   (`embed_inputs`),
-- other: the rest of the method's embed() (batching, copies); none where embed() makes the next
-  batch's inputs while the network runs (the point networks), and so takes less than the two.
+- other: the rest of the method's embed() (batching, copies).
 A method without that split (`Staged`) counts all of embed() as network. `scans_per_s` is the
 scans over read plus embed(). `bound_s` is the compute bound of the network part: the
 floating-point operations of its matrix products and convolutions (counted by torch's
