@@ -4,33 +4,25 @@ through --recipe paper, its own `cpu` recipe through --recipe auto on the CPU.""
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "vinebench-height-net"
+from plugins import install, vinebench
+
 
 pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory) -> Path:
-    target = tmp_path_factory.mktemp("site")
-    src = tmp_path_factory.mktemp("src") / "plugin"
-    shutil.copytree(EXAMPLE, src)
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-                    "--no-build-isolation", "--no-index", "--target", str(target), str(src)],
-                   check=True, capture_output=True)
-    return target
+    return install("vinebench-height-net", tmp_path_factory)
 
 
 def _vinebench(args, site: Path, cache: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(site), "VINEBENCH_CACHE": str(cache)}
-    done = subprocess.run([sys.executable, "-m", "vinebench", *args], capture_output=True,
-                          text=True, env=env)
+    done = vinebench(args, site, cache)
     assert done.returncode == 0, done.stderr[-2000:]
     return done
 

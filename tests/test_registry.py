@@ -1,16 +1,13 @@
 import json
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from plugins import install, vinebench
 from vinebench.errors import UnknownNameError, VinebenchError
 from vinebench.registry import Registry, build_method, methods, parse_method_spec, protocols
-
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "vinebench-height-histogram"
 
 
 def test_builtin_names_are_registered():
@@ -88,29 +85,17 @@ def test_list_json_has_the_documented_fields(capsys):
 @pytest.fixture(scope="module")
 def plugin_site(tmp_path_factory) -> Path:
     """The example plugin installed as a real distribution into a folder of its own."""
-    target = tmp_path_factory.mktemp("site")
-    src = tmp_path_factory.mktemp("src") / "plugin"
-    shutil.copytree(EXAMPLE, src)
-    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-                    "--no-build-isolation", "--no-index", "--target", str(target), str(src)],
-                   check=True, capture_output=True)
-    return target
-
-
-def _vinebench(args, site: Path, cache: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(site), "VINEBENCH_CACHE": str(cache)}
-    return subprocess.run([sys.executable, "-m", "vinebench", *args], capture_output=True,
-                          text=True, env=env)
+    return install("vinebench-height-histogram", tmp_path_factory)
 
 
 def test_an_installed_plugin_is_listed_and_runs(plugin_site, zone_store, tmp_path, isolated_cache):
-    listed = _vinebench(["list", "methods", "--json"], plugin_site, isolated_cache)
+    listed = vinebench(["list", "methods", "--json"], plugin_site, isolated_cache)
     assert listed.returncode == 0, listed.stderr
     row = next(r for r in json.loads(listed.stdout) if r["name"] == "height_histogram")
     assert row["dim"] == 32 and row["similarity"] == "cosine"
-    listed = _vinebench(["list", "protocols"], plugin_site, isolated_cache)
+    listed = vinebench(["list", "protocols"], plugin_site, isolated_cache)
     assert "tempo_livox_zones_circles" in listed.stdout
-    ran = _vinebench(["run", "--method", "height_histogram", "--protocol", "tempo_livox_zones_circles",
+    ran = vinebench(["run", "--method", "height_histogram", "--protocol", "tempo_livox_zones_circles",
                       "--data", str(zone_store), "--out", str(tmp_path / "out"), "--quiet"],
                      plugin_site, isolated_cache)
     assert ran.returncode == 0, ran.stderr
