@@ -4,13 +4,14 @@ its document)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path, PurePath
 from typing import TYPE_CHECKING
 
 from vinebench import results
 from vinebench.data.store import DatasetStore
 from vinebench.eval.evaluate import Evaluation
+from vinebench.eval.metrics import Summary
 from vinebench.hashing import code_hash, config_hash
 from vinebench.methods.base import DescriptorsByScan, Learned, Method
 from vinebench.paths import portable_name
@@ -136,13 +137,7 @@ class Record:
     method: dict
     protocol: dict
     dataset: dict
-    recall_at: list | None
-    recall_at_1pct: float | None
-    mrr: float | None
-    queries_evaluated: int
-    queries_skipped: int
-    pairs: int
-    pairs_without_matches: int
+    summary: Summary  # written as its fields, at the top level
     points_dropped_nonfinite: int
     splits: list
     prefixes: dict
@@ -156,13 +151,14 @@ class Record:
         doc = {} if self.training is None else {"training": self.training}
         doc["schema_version"] = self.schema_version
         for name in _FIELDS:
-            doc[name] = getattr(self, name)
+            doc[name] = getattr(self.summary if name in _SUMMARY else self, name)
         return {**doc, **self.vineyard}
 
     @classmethod
     def from_json(cls, doc: dict) -> Record:
         known = {"training", "schema_version", *_FIELDS}
-        return cls(**{k: v for k, v in doc.items() if k in known},
+        return cls(**{k: v for k, v in doc.items() if k in known and k not in _SUMMARY},
+                   summary=Summary(**{k: doc[k] for k in _SUMMARY}),
                    vineyard={k: v for k, v in doc.items() if k not in known})
 
     def save(self, path: Path) -> None:
@@ -174,24 +170,21 @@ class Record:
 
 
 # The fields of a record between its schema version and the vineyard-aware fields, in order.
-_FIELDS = ("method", "protocol", "dataset", "recall_at", "recall_at_1pct", "mrr",
-           "queries_evaluated", "queries_skipped", "pairs", "pairs_without_matches",
-           "points_dropped_nonfinite", "splits", "prefixes", "timings", "provenance")
+_SUMMARY = tuple(f.name for f in fields(Summary))
+_FIELDS = ("method", "protocol", "dataset", *_SUMMARY, "points_dropped_nonfinite", "splits",
+           "prefixes", "timings", "provenance")
 
 
 def make_record(inputs: Inputs, evaluation: Evaluation, dropped: int, timings: dict,
                 prov: dict, training: dict | None = None) -> Record:
     """The record of a run: its inputs, the evaluation's numbers, and how it was made."""
-    full = evaluation.summary
     vineyard = ({} if evaluation.vineyard is None else
                 {**evaluation.vineyard.record_fields(inputs.protocol,
                                                      [s["label"] for s in evaluation.splits]),
                  "loop_closure_curve": evaluation.vineyard.curve})
     return Record(method=inputs.method, protocol=inputs.protocol, dataset=inputs.dataset,
-                  recall_at=full.recall_at, recall_at_1pct=full.recall_at_1pct, mrr=full.mrr,
-                  queries_evaluated=full.queries_evaluated, queries_skipped=full.queries_skipped,
-                  pairs=full.pairs, pairs_without_matches=full.pairs_without_matches,
-                  points_dropped_nonfinite=int(dropped), splits=evaluation.splits,
+                  summary=evaluation.summary, points_dropped_nonfinite=int(dropped),
+                  splits=evaluation.splits,
                   prefixes=evaluation.prefixes, timings=timings, provenance=prov,
                   training=training, vineyard=vineyard)
 

@@ -205,7 +205,7 @@ def test_a_record_reads_back_as_the_typed_object_that_was_written(zone_store, tm
     record = Record.load(done.path)
     assert record.to_json() == done.record and list(record.to_json()) == list(done.record)
     assert record.method["name"] == "random" and record.training is None
-    assert record.queries_evaluated == done.record["queries_evaluated"] > 0
+    assert record.summary.queries_evaluated == done.record["queries_evaluated"] > 0
     assert "loop_closure_curve" in record.vineyard and "splits" not in record.vineyard
     plain = {k: v for k, v in done.record.items() if k not in record.vineyard}
     assert Record.from_json(plain).vineyard == {}
