@@ -3,6 +3,8 @@ known, and from a record made before those scores existed."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -101,6 +103,18 @@ def test_the_failure_map_places_each_query_scan_with_its_outcome(scored):
     assert set(codes.tolist()) <= {CORRECT, ADJACENT_ROW}
     assert squares == tuple((c, get_protocol(PROTOCOL).half_width)
                             for c in get_protocol(PROTOCOL).centres)
+
+
+def test_the_failure_map_finds_a_store_the_record_names_inside_the_cache(scored, monkeypatch):
+    store, folder = scored
+    monkeypatch.setenv("VINEBENCH_CACHE", str(store.root.parent))
+    (entry,) = collect([folder]).entries
+    named = {**entry.record, "dataset": {**entry.record["dataset"],
+                                         "store": f"<cache>/{store.root.name}"}}
+    xy, _, _ = vineyard.failure_positions(replace(entry, record=named))
+    assert len(xy) == len(vineyard.failure_positions(entry)[0]) > 0
+    monkeypatch.setenv("VINEBENCH_CACHE", str(store.root.parent / "elsewhere"))
+    assert vineyard.failure_positions(replace(entry, record=named)) is None
 
 
 def test_the_report_draws_the_figures_and_is_the_same_twice(scored, tmp_path):

@@ -230,11 +230,12 @@ def failure_positions(entry: Entry) -> tuple[np.ndarray, np.ndarray, tuple] | No
     that store is not there or holds other data."""
     from vinebench.data.store import DatasetStore
     from vinebench.errors import VinebenchError
+    from vinebench.paths import folder_of
     from vinebench.registry import protocol as get_protocol
 
     rec = entry.record
-    root = Path(str(rec["dataset"].get("store", "")))
-    if not (root / "store.json").is_file():
+    root = folder_of(rec["dataset"].get("store"))
+    if root is None or not (root / "store.json").is_file():
         return None
     try:
         proto = get_protocol(entry.protocol)
