@@ -10,6 +10,8 @@ these scores existed are listed as such, with no numbers.
 
 from __future__ import annotations
 
+import textwrap
+
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -284,6 +286,6 @@ def failure_map(title: str, entry: Entry, points: np.ndarray, codes: np.ndarray,
     ax.set_aspect("equal")
     ax.set_xlabel("easting (m, from the westmost query)")
     ax.set_ylabel("northing (m, from the southmost query)")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(textwrap.fill(title, 70), fontsize=9)
     ax.legend(loc="best", markerscale=3, fontsize=7)
     return fig
