@@ -271,13 +271,27 @@ def test_a_record_on_another_twin_is_flagged_in_its_table(tmp_path):
     save(root, zone_record("random", synthetic=True, fingerprint="b" * 32))
     table = TABLES["backbones"](collect([root]), False)
     notes = {r["method"]: r["notes"] for r in table.rows if r["record"]}
-    assert notes["random"] == "synthetic twin, another twin: fingerprint bbbbbbbbbbbb, not this table's aaaaaaaaaaaa"
+    assert notes["random"] == "synthetic twin, another twin (fingerprint bbbbbbbbbbbb; this table's is aaaaaaaaaaaa)"
     assert notes["scan_context"] == notes["fpfh"] == "synthetic twin"
     from vinebench.report.leaderboard import leaderboard
 
     board = {r["method"]: r["notes"] for r in leaderboard(collect([root]), False).rows}
-    assert board["random"] == "another twin: fingerprint bbbbbbbbbbbb, not this table's aaaaaaaaaaaa"
+    assert board["random"] == "another twin (fingerprint bbbbbbbbbbbb; this table's is aaaaaaaaaaaa)"
     assert board["scan_context"] == ""
+
+
+def test_the_tables_twin_is_that_of_its_newest_record(tmp_path):
+    root = tmp_path / "results"
+    for method in ("scan_context", "fpfh"):
+        save(root, zone_record(method, synthetic=True, fingerprint="a" * 32))
+    newer = zone_record("random", synthetic=True, fingerprint="b" * 32)
+    newer["provenance"]["date"] = "2026-02-01T00:00:00Z"
+    save(root, newer)
+    table = TABLES["backbones"](collect([root]), False)
+    notes = {r["method"]: r["notes"] for r in table.rows if r["record"]}
+    assert notes["random"] == "synthetic twin"
+    assert notes["scan_context"] == notes["fpfh"] == (
+        "synthetic twin, another twin (fingerprint aaaaaaaaaaaa; this table's is bbbbbbbbbbbb)")
 
 
 def test_intervals_say_what_they_resample_and_random_gives_its_chance_level(tmp_path):

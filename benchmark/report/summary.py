@@ -157,8 +157,9 @@ class Summary:
             out.append("The twin against the paper, handcrafted methods: median difference " +
                        ", ".join(f"{h.median:+.2f} points in {h.metric}" for h in overall) + ".")
         if self.other_twin:
-            out.append(f"Made on another twin than the rest of their table (another dataset "
-                       f"fingerprint, flagged in the table): {', '.join(self.other_twin)}.")
+            out.append(f"Made on another twin than their table's, the one its newest records "
+                       f"used (another dataset fingerprint, flagged in the table; run them again "
+                       f"to bring them onto it): {', '.join(self.other_twin)}.")
         out.append(self.citation())
         return out
 

@@ -108,14 +108,18 @@ OTHER_TWIN = "another twin"
 
 def flag_fingerprints(table: Table) -> Table:
     """Note the rows whose record was made on another twin (dataset fingerprint: of the scans of
-    the protocol's sensor) than the table's twin of that dataset and sensor: the one most of its
-    twin records were made on (on a tie, the twin of the first of them)."""
-    counts: dict[tuple[str, str], dict[str, int]] = defaultdict(lambda: defaultdict(int))
-    for row in table.rows:
+    the protocol's sensor) than the table's twin of that dataset and sensor: the one its most
+    recently made twin record used (what today's twin is, as far as the records know), and among
+    records made at the same time the one most of them used (on a tie, the first of them)."""
+    seen: dict[tuple[str, str], dict[str, list]] = defaultdict(dict)
+    for order, row in enumerate(table.rows):
         entry = row.get("_entry")
         if entry is not None and entry.synthetic:
-            counts[entry.dataset, entry.sensor][str(entry.record["dataset"]["fingerprint"])] += 1
-    usual = {ds: max(fps, key=lambda fp: fps[fp]) for ds, fps in counts.items()}
+            fingerprint = str(entry.record["dataset"]["fingerprint"])
+            date = str(entry.record.get("provenance", {}).get("date") or "")
+            found = seen[entry.dataset, entry.sensor].setdefault(fingerprint, ["", 0, -order])
+            found[0], found[1] = max(found[0], date), found[1] + 1
+    usual = {ds: max(fps, key=lambda fp: tuple(fps[fp])) for ds, fps in seen.items()}
     for row in table.rows:
         entry = row.get("_entry")
         if entry is None or not entry.synthetic:
@@ -123,7 +127,7 @@ def flag_fingerprints(table: Table) -> Table:
         fingerprint = str(entry.record["dataset"]["fingerprint"])
         theirs = usual[entry.dataset, entry.sensor]
         if fingerprint != theirs:
-            flag = f"{OTHER_TWIN}: fingerprint {fingerprint[:12]}, not this table's {theirs[:12]}"
+            flag = f"{OTHER_TWIN} (fingerprint {fingerprint[:12]}; this table's is {theirs[:12]})"
             row["notes"] = ", ".join(n for n in (row.get("notes"), flag) if n)
     return table
 
