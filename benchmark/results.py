@@ -22,7 +22,6 @@ copy of the record that lacks that file (such as one kept in git) loads without 
 from __future__ import annotations
 
 import gzip
-import hashlib
 import json
 import math
 import zlib
@@ -30,14 +29,18 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from vinebench import top1_file
-from vinebench.atomic import TMP_MARK, atomic_write_bytes, atomic_write_text
+from vinebench import record_files, top1_file
+from vinebench.atomic import TMP_MARK, atomic_write_text
 from vinebench.errors import RecordError
 
 SCHEMA_VERSION = 4
 READABLE_SCHEMAS = (1, 2, 3, 4)
 DETAIL_MARK = ".detail-"
 DETAIL_SUFFIX = ".json.gz"
+SIDECAR = record_files.Kind(DETAIL_MARK, DETAIL_SUFFIX, "detail", "sidecar", "detail",
+                            "rerun the record with --overwrite always")
+TOP1 = record_files.Kind(top1_file.MARK, top1_file.SUFFIX, "detail.top1", "top-1 file", "top-1",
+                         "delete it (the record loads without it) or rerun with --overwrite always")
 # What the sidecar keeps of each pair; the pair's metrics are derived from these.
 _DETAIL_KEYS = ("label", "n_database", "queries_skipped", "first_hit")
 # ... and, from schema 3, each query's top-1 outcome and the record's loop-closure curve
@@ -188,9 +191,9 @@ def _save(path: Path, record: dict) -> None:
         raise RecordError(f"record for {path}: {exc}") from None
     written: list[Path] = []
     try:
-        detail = _companion(path, DETAIL_MARK, DETAIL_SUFFIX, _detail_bytes(record), written)
+        detail = record_files.write(path, SIDECAR, _detail_bytes(record), written)
         if retrievals is not None:
-            detail["top1"] = _companion(path, top1_file.MARK, top1_file.SUFFIX, retrievals, written)
+            detail["top1"] = record_files.write(path, TOP1, retrievals, written)
         doc = {**{k: v for k, v in record.items() if k != CURVE_KEY},
                "splits": [{k: v for k, v in split.items() if k != "pairs"}
                           for split in record["splits"]],
@@ -200,42 +203,21 @@ def _save(path: Path, record: dict) -> None:
         for made in written:
             made.unlink(missing_ok=True)
         raise
-    kept = {path.with_name(detail["file"])} | (
-        {path.with_name(detail["top1"]["file"])} if "top1" in detail else set())
+    kept = {path.with_name(info["file"]) for info in (detail, detail.get("top1")) if info}
     for old in companion_files(path):
         if old not in kept:
             old.unlink(missing_ok=True)
 
 
-def _companion(path: Path, mark: str, suffix: str, data: bytes, written: list[Path]) -> dict:
-    """Write `data` beside record `path` under its content's name (unless there already); what
-    the record's JSON says of it. A file this call made is added to `written`."""
-    digest = hashlib.sha256(data).hexdigest()
-    target = path.with_name(f"{path.stem}{mark}{digest[:16]}{suffix}")
-    if not target.exists():
-        atomic_write_bytes(target, data)
-        written.append(target)
-    return {"file": target.name, "sha256": digest, "bytes": len(data)}
-
-
 def detail_files(path: Path) -> list[Path]:
     """The sidecar files beside record `path` (normally one)."""
-    return _beside(Path(path), DETAIL_MARK, DETAIL_SUFFIX)
+    return record_files.beside(Path(path), SIDECAR)
 
 
 def companion_files(path: Path) -> list[Path]:
     """Every file that belongs to record `path`: its sidecars and its top-1 files."""
     path = Path(path)
-    return detail_files(path) + _beside(path, top1_file.MARK, top1_file.SUFFIX)
-
-
-def _beside(path: Path, mark: str, suffix: str) -> list[Path]:
-    prefix = f"{path.stem}{mark}"
-    if not path.parent.is_dir():
-        return []
-    return sorted(p for p in path.parent.iterdir()
-                  if p.name.startswith(prefix) and p.name.endswith(suffix)
-                  and TMP_MARK not in p.name)
+    return detail_files(path) + record_files.beside(path, TOP1)
 
 
 def iter_records(root: Path | str, on_error: Callable[[Path, RecordError], None] | None = None
@@ -267,12 +249,7 @@ def _read_json(path: Path) -> Any:
 
 
 def _detail_path(path: Path, detail: Any) -> Path:
-    name = detail.get("file") if isinstance(detail, dict) else None
-    if not isinstance(name, str) or Path(name).name != name or not name.startswith(
-            f"{path.stem}{DETAIL_MARK}"):
-        raise RecordError(f"record {path}: field 'detail' must name its sidecar "
-                          f"{path.stem}{DETAIL_MARK}<sha>{DETAIL_SUFFIX}: rerun with --overwrite always")
-    return path.with_name(name)
+    return record_files.named(path, detail, SIDECAR)
 
 
 def _detail_bytes(record: dict) -> bytes:
@@ -303,20 +280,11 @@ def _with_detail(record: dict, path: Path) -> dict:
     info = record.get("detail")
     sidecar = _detail_path(path, info)
     full = str(record.get("method", {}).get("dim"))
-    try:
-        data = sidecar.read_bytes()
-    except FileNotFoundError:
-        raise
-    except OSError as exc:
-        raise RecordError(f"detail file {sidecar} of record {path} cannot be read: "
-                          f"{exc.strerror}") from None
+    data = record_files.read(sidecar, info, SIDECAR, path)
 
     def damaged(why: str) -> RecordError:
-        return RecordError(f"detail file {sidecar} of record {path} is damaged ({why}): "
-                           "rerun the record with --overwrite always")
+        return record_files.damaged(SIDECAR, sidecar, path, why)
 
-    if hashlib.sha256(data).hexdigest() != info.get("sha256"):
-        raise damaged("its SHA-256 differs from the record's")
     try:
         detail = json.loads(gzip.decompress(data))
     except (OSError, EOFError, zlib.error, ValueError) as exc:
@@ -347,20 +315,39 @@ def _with_detail(record: dict, path: Path) -> dict:
         if sum(p["queries_evaluated"] for p in pairs) != split.get("queries_evaluated"):
             raise damaged(f"split {split.get('label')!r} counts other queries than the record")
         rebuilt.append({**split, "pairs": pairs})
-    top1_file.attach([pair for split in rebuilt for pair in split["pairs"]], path, info.get("top1"))
+    _with_retrievals([pair for split in rebuilt for pair in split["pairs"]], path, info.get("top1"))
     curve = {CURVE_KEY: detail[CURVE_KEY]} if isinstance(detail.get(CURVE_KEY), dict) else {}
     return {k: v for k, v in record.items() if k != "detail"} | {"splits": rebuilt} | curve
 
 
+def _with_retrievals(pairs: list[dict], path: Path, info: Any) -> None:
+    """Add each query's top-1 index and distance from the record's top-1 file (`info`: its
+    `detail.top1`) to `pairs`; a copy of the record without that file loads without them."""
+    if info is None:
+        return
+    target = record_files.named(path, info, TOP1)
+    try:
+        data = record_files.read(target, info, TOP1, path)
+    except FileNotFoundError:
+        return
+    try:
+        if not all("top1_class" in pair for pair in pairs):
+            raise ValueError("the record's sidecar has no top-1 outcomes to go with it")
+        found = top1_file.decode(data, [len(pair["top1_class"]) for pair in pairs])
+    except ValueError as exc:
+        raise record_files.damaged(TOP1, target, path, str(exc)) from None
+    for pair, extra in zip(pairs, found):
+        pair.update(extra)
+
+
 def _top1_detail(kept: dict) -> dict:
     """A sidecar pair's top-1 detail (schema 3 and 4), checked: one entry per query, or none."""
-    inline = tuple(k for k in top1_file.KEYS if k in kept)  # schema 3 kept them here
+    inline = top1_file.KEYS if any(k in kept for k in top1_file.KEYS) else ()  # as in schema 3
     keys = (*inline, *_TOP1_KEYS)
-    present = [k for k in keys if k in kept]
-    if not present:
+    missing = [k for k in keys if k not in kept]
+    if len(missing) == len(keys):
         return {}
-    if len(present) != len(keys) or inline not in ((), top1_file.KEYS):
-        missing = set(keys) - set(present) or set(top1_file.KEYS) - set(inline)
+    if missing:
         raise ValueError(f"top-1 detail without {', '.join(sorted(missing))}")
     n = len(kept["first_hit"]) + kept["queries_skipped"]
     if any(len(kept[k]) != n for k in keys if k != "row_first_hit") or len(

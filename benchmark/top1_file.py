@@ -19,16 +19,11 @@ decimal form, as the evaluation reports it.
 from __future__ import annotations
 
 import gzip
-import hashlib
 import json
 import zlib
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
 
 import numpy as np
-
-from vinebench.errors import RecordError
 
 MARK = ".top1-"
 SUFFIX = ".bin.gz"
@@ -86,35 +81,3 @@ def as_reported(single: np.ndarray) -> np.ndarray:
     """Distances as the evaluation reports them: each float32 as the float64 of its shortest
     decimal form."""
     return single.astype(np.float32).astype(str).astype(np.float64)
-
-
-def attach(pairs: Sequence[dict], path: Path, info: Any) -> None:
-    """Add each query's top-1 index and distance from record `path`'s top-1 file (`info`, its
-    `detail.top1`) to the record's `pairs`; a copy of the record without that file loads without
-    them. RecordError when the file is not the one the record names."""
-    if info is None:
-        return
-    name = info.get("file") if isinstance(info, dict) else None
-    if (not isinstance(name, str) or Path(name).name != name
-            or not name.startswith(f"{path.stem}{MARK}")):
-        raise RecordError(f"record {path}: field 'detail.top1' must name its top-1 file "
-                          f"{path.stem}{MARK}<sha>{SUFFIX}: rerun with --overwrite always")
-    target = path.with_name(name)
-    try:
-        data = target.read_bytes()
-    except FileNotFoundError:
-        return
-    except OSError as exc:
-        raise RecordError(f"top-1 file {target} of record {path} cannot be read: "
-                          f"{exc.strerror}") from None
-    try:
-        if hashlib.sha256(data).hexdigest() != info.get("sha256"):
-            raise ValueError("its SHA-256 differs from the record's")
-        if not all("top1_class" in pair for pair in pairs):
-            raise ValueError("the record's sidecar has no top-1 outcomes to go with it")
-        found = decode(data, [len(pair["top1_class"]) for pair in pairs])
-    except ValueError as exc:
-        raise RecordError(f"top-1 file {target} of record {path} is damaged ({exc}): delete it "
-                          "(the record loads without it) or rerun with --overwrite always") from None
-    for pair, extra in zip(pairs, found):
-        pair.update(extra)

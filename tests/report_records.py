@@ -91,6 +91,21 @@ def save_schema1(root: Path, rec: dict) -> Path:
     return path
 
 
+def zone_sized_pairs(queries: int, seed: int = 0) -> list[tuple]:
+    """The 2,550 pairs of a zone protocol on the default TEMPO-VINE twin, `queries` evaluated
+    queries each, with first-hit ranks as a good method gives them (mostly 0, a few misses)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    pairs = []
+    for i in range(2550):
+        ranks = np.minimum(rng.geometric(0.6, queries) - 1, 30)
+        ranks[ranks >= 25] = M
+        pairs.append((f"aglie/trellis/2023-{i % 11:02d}-21/run{i % 3}/livox <- run{i}",
+                      ranks.tolist(), 250))
+    return pairs
+
+
 def zone_record(spec: str = "scan_context", protocol: str = "tempo_livox_zones", **kw) -> dict:
     """Two pairs: R@1 (0 + 0 + 1 + miss -> 50 %) and (all first -> 100 %): the record's R@1 is 75 %.
     The databases hold 250 scans, so Recall@1% looks at the first 2: 75 % and 100 %, mean 87.5 %."""

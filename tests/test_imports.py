@@ -17,7 +17,7 @@ LAYERS = [
     {"", "errors", "tempdirs", "atomic", "paths", "locks", "progress", "interrupts", "hashing",
      "sites", "preprocess", "checkpoints", "cache", "shards", "provenance", "arguments", "nn"},
     {"data"},                                          # dataset stores
-    {"eval", "protocols", "results", "record_numbers", "record_lock", "top1_file"},  # records
+    {"eval", "protocols", "results", "record_numbers", "record_lock", "record_files", "top1_file"},  # records
     {"synth", "methods", "registry"},                  # the simulator; methods and their registry
     {"train", "realism"},                              # what trains methods; what measures stores
     {"record", "embedding"},                           # a run's record and its descriptors

@@ -1,13 +1,12 @@
-"""Records of schema 3: per-query ranks (and top-1 detail) in a compressed sidecar, read back exactly;
-schemas 1 and 2 kept."""
+"""Records: per-query ranks (and top-1 outcomes) in a compressed sidecar, read back exactly;
+schemas 1 to 3 kept."""
 
 import gzip
 import json
 
-import numpy as np
 import pytest
 
-from report_records import M, record, save, save_schema1, zone_record
+from report_records import M, record, save, save_schema1, zone_record, zone_sized_pairs
 from vinebench import results
 from vinebench.errors import RecordError
 
@@ -41,13 +40,7 @@ def test_prefix_ranks_are_kept_per_pair(tmp_path):
 
 
 def test_a_zone_record_of_2550_pairs_stays_small(tmp_path):
-    rng = np.random.default_rng(0)
-    pairs = []
-    for i in range(2550):
-        ranks = np.minimum(rng.geometric(0.6, 32) - 1, 30)
-        ranks[ranks >= 25] = M
-        pairs.append((f"aglie/trellis/2023-{i % 11:02d}-21/run{i % 3}/livox <- run{i}", ranks.tolist(), 250))
-    rec = record("scan_context", "tempo_livox_zones", {"tempo_livox_zones": pairs})
+    rec = record("scan_context", "tempo_livox_zones", {"tempo_livox_zones": zone_sized_pairs(32)})
     path = save(tmp_path, rec)
     size = path.stat().st_size + sum(p.stat().st_size for p in results.detail_files(path))
     inline = len(json.dumps(rec, indent=1))  # schema 1 kept every pair's metrics in the JSON

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from report_records import M, record, save
+from report_records import M, record, save, zone_sized_pairs
 from vinebench import results, top1_file
 from vinebench.errors import RecordError
 
@@ -103,13 +103,8 @@ def test_a_schema_3_record_with_its_top1_detail_in_the_sidecar_still_loads(tmp_p
 
 
 def test_a_zone_sized_record_keeps_its_committed_part_small(tmp_path):
-    rng = np.random.default_rng(0)
-    pairs = []
-    for i in range(2550):
-        ranks = np.minimum(rng.geometric(0.6, 300) - 1, 30)
-        ranks[ranks >= 25] = M
-        pairs.append((f"aglie/trellis/2023-{i % 11:02d}-21/run{i % 3}/livox <- run{i}", ranks.tolist(), 250))
-    rec = _with_top1(record("scan_context", "tempo_livox_zones", {"tempo_livox_zones": pairs}))
+    rec = _with_top1(record("scan_context", "tempo_livox_zones",
+                            {"tempo_livox_zones": zone_sized_pairs(300)}))
     path = save(tmp_path, rec)
     (sidecar,) = results.detail_files(path)
     top1 = path.with_name(json.loads(path.read_text())["detail"]["top1"]["file"])
