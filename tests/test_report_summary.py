@@ -63,6 +63,16 @@ def test_the_summary_numbers_are_those_of_the_records(tmp_path):
     assert "synthetic twins" in summary.citation() and "never as a reproduction" in summary.citation()
 
 
+def test_a_variant_in_the_parameter_table_is_no_cell_of_the_papers(tmp_path):
+    root = tmp_path / "results"
+    for spec in ("minkunext_vine", "minkunext_vine+design5"):
+        save(root, record(spec, "tempo_livox_run2", {"february": [("p", [0, M], 100)]},
+                          synthetic=True, recipe="cpu", params=27_862_000))
+    (params,) = [c for c in summarise(collect([root])).coverage if c.table == "params"]
+    # the paper counts five learned methods; the variant's row adds none
+    assert (params.learned, params.learned_total, params.cells, params.total) == (1, 5, 1, 5)
+
+
 def test_the_budget_compares_the_recorded_plan_with_the_papers(tmp_path):
     root = tmp_path / "results"
     rec = record("minkunext", "blt_zones", {"blt_zones": [("p", [0], 100)]}, recipe="cpu")

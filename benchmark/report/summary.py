@@ -208,12 +208,21 @@ def _has_number(table: Table, row: dict) -> bool:
     return row.get("r1") is not None or row.get("r1pct") is not None
 
 
+def _paper_cells(table: Table) -> list[dict]:
+    """The rows of `table` that are cells of the paper's table: every row, but in the parameter
+    table (whose rows are the methods recorded) only the methods the paper counted."""
+    if table.name == "params":
+        return [r for r in table.rows if r.get("params_paper") is not None]
+    return table.rows
+
+
 def coverage(tables: Sequence[Table]) -> list[Coverage]:
     out = []
     for table in tables:
-        learned = [r for r in table.rows if _learned(r["method"])]
+        cells = _paper_cells(table)
+        learned = [r for r in cells if _learned(r["method"])]
         out.append(Coverage(table.name, sum(_has_number(table, r) for r in learned), len(learned),
-                            sum(_has_number(table, r) for r in table.rows), len(table.rows)))
+                            sum(_has_number(table, r) for r in cells), len(cells)))
     return out
 
 
